@@ -1,0 +1,100 @@
+"""Train offzero from the command line: ``python experiments/run.py env=minigrid n=6 variant=decay``.
+
+Every key of ``offzero.config.Config`` can be set as ``key=value``; unset keys take the paper's
+value for the chosen game. Runner keys: ``out=DIR`` (default ``runs/<env>-<n>-<variant>-<time>``),
+``print_config=true`` (print the resolved config and exit). ``--help`` lists every key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+RUNNER_KEYS = {"out": "", "print_config": False}
+RUNNER_HELP = {
+    "out": "run directory (default runs/<env>-<n>-<variant>-<timestamp>); never overwritten",
+    "print_config": "print the resolved config as JSON and exit",
+}
+
+
+def _help() -> str:
+    import inspect
+
+    from offzero.config import Config
+
+    source = inspect.getsource(Config).splitlines()
+    comments = {}
+    for line in source:
+        stripped = line.strip()
+        if ":" in stripped and "#" in stripped and not stripped.startswith("#"):
+            comments[stripped.split(":")[0]] = stripped.split("#", 1)[1].strip()
+    lines = [__doc__.strip(), "", "keys (default; 'preset' = the paper's value for the game):"]
+    for f in dataclasses.fields(Config):
+        if f.name.startswith("_"):
+            continue
+        default = "preset" if f.default is None else f.default
+        lines.append(f"  {f.name:<24} {str(default):<14} {comments.get(f.name, '')}")
+    for key, meaning in RUNNER_HELP.items():
+        lines.append(f"  {key:<24} {str(RUNNER_KEYS[key]) or '-':<14} {meaning}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    if any(a in ("-h", "--help", "help") for a in argv):
+        print(_help())
+        return 0
+    from offzero.config import ConfigError
+    from offzero.overrides import config_to_dict, parse_overrides
+
+    try:
+        cfg, extras = parse_overrides(argv, RUNNER_KEYS)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if extras["print_config"]:
+        print(json.dumps(config_to_dict(cfg), indent=2))
+        return 0
+    name = f"{cfg.env}-{cfg.n if cfg.env == 'minigrid' else 0}-{cfg.variant}"
+    out = Path(extras["out"] or f"runs/{name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    if out.exists():
+        print(f"error: out={out} already exists; choose another out= (nothing was written)",
+              file=sys.stderr)
+        return 2
+
+    from offzero.experiment import eta_seconds, run_experiment
+
+    use_bar = sys.stderr.isatty()
+    bar = None
+    if use_bar:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.steps, unit="step", desc=name)
+
+    def progress(p: dict) -> None:
+        rate = p["train_step"] / max(p["wall_s"] - p["compile_s"], 1e-9)
+        if bar is not None:
+            bar.n = p["train_step"]
+            bar.set_postfix(env_steps=p["env_steps"], eval_return=f"{p['eval_return']:.2f}",
+                            steps_per_s=f"{rate:.1f}")
+            bar.refresh()
+        else:
+            eta = eta_seconds(p["train_step"], cfg.steps, p["wall_s"] - p["compile_s"])
+            print(f"[{name}] train_step={p['train_step']}/{cfg.steps} env_steps={p['env_steps']} "
+                  f"eval_return={p['eval_return']:.2f} steps/s={rate:.1f} eta={eta:.0f}s",
+                  flush=True)
+
+    summary = run_experiment(cfg, out, progress)
+    if bar is not None:
+        bar.close()
+    fr = summary["final_return"]
+    print(f"final eval return: {fr['mean']:.2f} +- {fr['std']:.2f} over {cfg.seeds} seed(s); "
+          f"wall {summary['wall_s']:.0f}s (compile {summary['compile_s']:.0f}s)")
+    print(out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,215 @@
+"""One typed config, the paper's per-game presets, the variants, and validation.
+
+Every field left ``None`` is filled from the preset of the chosen game (SPEC §5 "Paper values"),
+so ``Config(env="cartpole")`` after :func:`resolve` is the paper's Cartpole run. Shape-setting
+fields (simulations, unroll steps, batch, grid size, ...) are static Python values; the loss
+weights alpha, beta, gamma, delta become arrays inside the compiled program, so variants can be
+vmapped like seeds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+ENVS = ("cartpole", "minigrid", "tictactoe")
+VARIANTS = ("muzero", "m0off", "m0gb", "m0offv", "m0all", "decay", "decay_vp")
+QTRANSFORMS = ("tree_minmax", "parent_siblings")
+
+# (alpha, beta, gamma, delta) of SPEC §6.6; the decaying variants start from these weights.
+VARIANT_WEIGHTS = {
+    "muzero": (1.0, 1.0, 0.0, 0.0),
+    "m0off": (0.0, 0.0, 1.0, 1.0),
+    "m0gb": (0.0, 1.0, 1.0, 0.0),
+    "m0offv": (1.0, 1.0, 1.0, 0.0),
+    "m0all": (1.0, 1.0, 1.0, 1.0),
+    "decay": (1.0, 1.0, 1.0, 0.0),
+    "decay_vp": (1.0, 1.0, 1.0, 1.0),
+}
+
+# Piecewise-constant decay of gamma (and delta for decay_vp), SPEC §6.7: boundaries in train
+# steps, multiplying the starting weight by 1, 0.5, then 0.
+DECAY_BOUNDARIES = {"cartpole": (6250, 12500), "tictactoe": (6250, 12500), "minigrid": (5000, 10000)}
+
+
+@dataclass
+class Config:
+    """A training run. ``None`` means "the paper's value for this game" (see ``PRESETS``)."""
+
+    env: str = "minigrid"  # cartpole | minigrid | tictactoe
+    n: int | None = None  # MiniGrid side length (minigrid only; default 6)
+    variant: str = "muzero"  # muzero m0off m0gb m0offv m0all decay decay_vp
+    seeds: int = 1  # seeds trained at once (a vmap axis)
+    seed: int = 0  # first seed; seed i uses PRNGKey(seed + i)
+    steps: int | None = None  # training steps (paper: 25k, 15k for MiniGrid n<=4, 20k n>=5)
+    # Loss weights; None = the variant's. Given explicitly they override the variant.
+    alpha: float | None = None  # weight of the real (on-policy) value loss
+    beta: float | None = None  # weight of the real policy loss
+    gamma: float | None = None  # weight of the simulated (greedy-path) value loss
+    delta: float | None = None  # weight of the simulated policy loss
+    # Self-play and search.
+    num_envs: int | None = None  # parallel self-play environments per seed
+    train_ratio: float | None = None  # train steps per environment step
+    num_simulations: int | None = None  # MCTS simulations per move
+    discount: float | None = None  # reward discount (1 for TicTacToe)
+    dirichlet_alpha: float | None = None  # root Dirichlet noise concentration
+    dirichlet_fraction: float = 0.25  # root noise mixing fraction
+    pb_c_init: float = 1.25  # pUCT c1
+    pb_c_base: float = 19652.0  # pUCT c2
+    qtransform: str = "tree_minmax"  # tree_minmax (muzero-general) | parent_siblings (mctx)
+    temperatures: list[float] | None = None  # visit-count temperatures, switched at...
+    temperature_fractions: list[float] | None = None  # ...these fractions of `steps`
+    # Network.
+    encoding_size: int | None = None  # hidden-state size
+    support_size: int | None = None  # value/reward atoms are -S..S
+    representation_layers: list[int] | None = None
+    dynamics_layers: list[int] | None = None
+    reward_layers: list[int] | None = None
+    value_layers: list[int] | None = None
+    policy_layers: list[int] | None = None
+    # Training.
+    batch_size: int | None = None  # positions per train step
+    lr_init: float | None = None  # learning rate at step 0
+    lr_decay_rate: float | None = None  # lr = lr_init * rate ** (step / lr_decay_steps)
+    lr_decay_steps: int | None = None
+    weight_decay: float = 1e-4  # coupled L2, as torch Adam(weight_decay)
+    value_loss_weight: float | None = None  # 0.25 for TicTacToe
+    buffer_size: int | None = None  # replay capacity in games
+    num_unroll_steps: int | None = None  # K
+    td_steps: int | None = None  # n of the n-step value target
+    per_alpha: float = 0.5  # prioritised replay exponent
+    # Off-policy targets (the paper's method).
+    extension_simulations: int | None = None  # budget per extra search at a short path's leaf
+    offpolicy_bootstrap: str = "tree"  # tree | network: value used at the end of a greedy path
+    # Evaluation.
+    eval_every: int | None = None  # train steps between evaluations
+    eval_episodes: int | None = None  # test games per seed and evaluation
+    eval_noise: bool = True  # root noise in test games, as muzero-general does
+    opponent: str = "expert"  # TicTacToe test opponent: expert | random | minimax
+
+    # Filled by resolve(): not user keys.
+    _resolved: bool = field(default=False, repr=False)
+
+
+PRESETS: dict[str, dict] = {
+    "cartpole": dict(
+        steps=25000, num_envs=2, train_ratio=1.5, num_simulations=50, discount=0.997,
+        dirichlet_alpha=0.25, temperatures=[1.0, 0.5, 0.25], temperature_fractions=[0.5, 0.75],
+        encoding_size=8, support_size=10, representation_layers=[], dynamics_layers=[16],
+        reward_layers=[16], value_layers=[16], policy_layers=[16], batch_size=128,
+        lr_init=0.02, lr_decay_rate=0.9, lr_decay_steps=1000, value_loss_weight=1.0,
+        buffer_size=500, num_unroll_steps=10, td_steps=50, eval_episodes=4,
+    ),
+    "tictactoe": dict(
+        steps=25000, num_envs=4, train_ratio=1.0, num_simulations=25, discount=1.0,
+        dirichlet_alpha=0.1, temperatures=[1.0], temperature_fractions=[],
+        encoding_size=8, support_size=1, representation_layers=[], dynamics_layers=[16],
+        reward_layers=[16], value_layers=[], policy_layers=[], batch_size=64,
+        lr_init=0.003, lr_decay_rate=1.0, lr_decay_steps=10000, value_loss_weight=0.25,
+        buffer_size=3000, num_unroll_steps=3, td_steps=9, eval_episodes=32,
+    ),
+    "minigrid": dict(
+        n=6, num_envs=4, train_ratio=1.0, num_simulations=5, discount=0.978,
+        dirichlet_alpha=0.25, temperatures=[1.0], temperature_fractions=[],
+        encoding_size=5, support_size=10, representation_layers=[16], dynamics_layers=[16],
+        reward_layers=[16], value_layers=[16], policy_layers=[16], batch_size=32,
+        lr_init=0.0064, lr_decay_rate=1.0, lr_decay_steps=1000, value_loss_weight=1.0,
+        buffer_size=5000, num_unroll_steps=7, td_steps=7, eval_episodes=16,
+    ),
+}
+
+
+class ConfigError(ValueError):
+    """A user-facing configuration error (one line, names the key and the allowed values)."""
+
+
+def user_keys() -> list[str]:
+    return [f.name for f in dataclasses.fields(Config) if not f.name.startswith("_")]
+
+
+def resolve(cfg: Config) -> Config:
+    """Fills every ``None`` from the game's preset and validates; raises :class:`ConfigError`."""
+    if cfg.env not in ENVS:
+        raise ConfigError(f"env={cfg.env!r} is unknown; allowed: {', '.join(ENVS)}")
+    if cfg.env != "minigrid" and cfg.n is not None:
+        raise ConfigError(f"n applies only to env=minigrid, not env={cfg.env}")
+    values = dataclasses.asdict(cfg)
+    for key, value in PRESETS[cfg.env].items():
+        if values.get(key) is None:
+            values[key] = value
+    if cfg.env == "minigrid" and values["steps"] is None:
+        values["steps"] = 15000 if values["n"] <= 4 else 20000
+    if values["extension_simulations"] is None:
+        values["extension_simulations"] = values["num_simulations"]
+    if values["eval_every"] is None:  # at least 50 evaluation points per run
+        values["eval_every"] = max(1, values["steps"] // 50)
+    for key in ("temperatures", "temperature_fractions", "representation_layers",
+                "dynamics_layers", "reward_layers", "value_layers", "policy_layers"):
+        values[key] = list(values[key])
+    values["_resolved"] = True
+    out = Config(**values)
+    _validate(out)
+    return out
+
+
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise ConfigError(message)
+
+
+def _validate(c: Config) -> None:
+    _check(c.variant in VARIANTS, f"variant={c.variant!r} is unknown; allowed: {', '.join(VARIANTS)}")
+    if c.env == "minigrid":
+        _check(c.n >= 2, f"n={c.n} is out of range; allowed: an integer >= 2")
+    explicit = [w is not None for w in (c.alpha, c.beta, c.gamma, c.delta)]
+    _check(
+        not (c.variant == "decay_vp" and c.env != "cartpole" and not any(explicit)),
+        f"variant=decay_vp is defined for env=cartpole only (the paper); for env={c.env} "
+        "give alpha= beta= gamma= delta= or choose one of "
+        + ", ".join(v for v in VARIANTS if v != "decay_vp"),
+    )
+    for key in ("alpha", "beta", "gamma", "delta"):
+        w = getattr(c, key)
+        _check(w is None or w >= 0, f"{key}={w} is out of range; allowed: a number >= 0")
+    for key in ("seeds", "steps", "num_envs", "num_simulations", "encoding_size", "support_size",
+                "batch_size", "buffer_size", "num_unroll_steps", "td_steps", "eval_every",
+                "eval_episodes", "lr_decay_steps", "extension_simulations"):
+        _check(getattr(c, key) >= 1, f"{key}={getattr(c, key)} is out of range; allowed: >= 1")
+    _check(c.seed >= 0, f"seed={c.seed} is out of range; allowed: >= 0")
+    for key in ("lr_init", "train_ratio", "lr_decay_rate", "value_loss_weight"):
+        _check(getattr(c, key) > 0, f"{key}={getattr(c, key)} is out of range; allowed: > 0")
+    _check(0 < c.discount <= 1, f"discount={c.discount} is out of range; allowed: (0, 1]")
+    _check(c.weight_decay >= 0, f"weight_decay={c.weight_decay} is out of range; allowed: >= 0")
+    _check(0 <= c.dirichlet_fraction <= 1,
+           f"dirichlet_fraction={c.dirichlet_fraction} is out of range; allowed: [0, 1]")
+    _check(c.dirichlet_alpha > 0, f"dirichlet_alpha={c.dirichlet_alpha} is out of range; allowed: > 0")
+    _check(0 <= c.per_alpha <= 1, f"per_alpha={c.per_alpha} is out of range; allowed: [0, 1]")
+    _check(c.qtransform in QTRANSFORMS,
+           f"qtransform={c.qtransform!r} is unknown; allowed: {', '.join(QTRANSFORMS)}")
+    _check(c.offpolicy_bootstrap in ("tree", "network"),
+           f"offpolicy_bootstrap={c.offpolicy_bootstrap!r} is unknown; allowed: tree, network")
+    _check(c.opponent in ("expert", "random", "minimax"),
+           f"opponent={c.opponent!r} is unknown; allowed: expert, random, minimax")
+    _check(len(c.temperatures) == len(c.temperature_fractions) + 1,
+           "temperatures needs exactly one more entry than temperature_fractions")
+    _check(all(t >= 0 for t in c.temperatures), "temperatures must be >= 0")
+    upm = c.train_ratio * c.num_envs
+    _check(abs(upm - round(upm)) < 1e-9 and round(upm) >= 1,
+           f"train_ratio*num_envs={upm:g} must be a whole number >= 1 (train steps per move)")
+
+
+def updates_per_move(c: Config) -> int:
+    """Train steps after each lock-step move of the ``num_envs`` environments."""
+    return int(round(c.train_ratio * c.num_envs))
+
+
+def base_weights(c: Config) -> tuple[float, float, float, float]:
+    """(alpha, beta, gamma, delta) before any decay: the explicit keys, else the variant's."""
+    default = VARIANT_WEIGHTS[c.variant]
+    given = (c.alpha, c.beta, c.gamma, c.delta)
+    return tuple(float(d if g is None else g) for g, d in zip(given, default, strict=True))
+
+
+def decays(c: Config) -> tuple[bool, bool]:
+    """Whether gamma and delta follow the game's piecewise-constant decay (SPEC §6.7)."""
+    return c.variant in ("decay", "decay_vp"), c.variant == "decay_vp"

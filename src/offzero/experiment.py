@@ -1,0 +1,137 @@
+"""The host loop: compiled chunks for all seeds at once, metrics written between chunks.
+
+Every seed is one entry of a ``vmap`` axis: ``seeds=10`` is one program, not ten. Between two
+jitted calls the host evaluates, appends rows to ``metrics.csv`` (flushed) and reports progress
+through a callback; nothing inside a call syncs with the host.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from offzero.config import Config
+from offzero.overrides import config_to_dict
+from offzero.train import make_train
+
+SOLVED_THRESHOLDS = (195.0, 475.0)
+
+
+def seed_keys(cfg: Config) -> jax.Array:
+    return jnp.stack([jax.random.PRNGKey(cfg.seed + i) for i in range(cfg.seeds)])
+
+
+def run_experiment(
+    cfg: Config,
+    out_dir: Path,
+    progress: Callable[[dict], None] | None = None,
+) -> dict:
+    """Trains ``cfg.seeds`` seeds in one vmapped program, writing into ``out_dir``.
+
+    Writes ``config.json`` first, appends to ``metrics.csv`` at every evaluation point and writes
+    ``summary.json`` at the end. Returns the summary.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2))
+    start = time.perf_counter()
+    trainer = make_train(cfg)
+    keys = seed_keys(cfg)
+    state = jax.jit(jax.vmap(trainer.init))(keys)
+    run = jax.jit(jax.vmap(trainer.run), donate_argnums=0).lower(state).compile()
+    evaluate = jax.jit(jax.vmap(trainer.evaluate))
+    compile_s = time.perf_counter() - start
+    rows: list[dict] = []
+    writer = None
+    with open(out_dir / "metrics.csv", "w", newline="") as fh:
+        call = 0
+        while int(jnp.min(state.train_step)) < cfg.steps:
+            state, metrics = run(state)
+            eval_keys = jax.vmap(lambda k, c=call: jax.random.fold_in(k, 10_000 + c))(keys)
+            results = evaluate(state, eval_keys)
+            jax.block_until_ready(results)
+            wall = time.perf_counter() - start
+            new_rows = _rows(cfg, state, metrics, results, wall)
+            if writer is None:
+                writer = csv.DictWriter(fh, fieldnames=list(new_rows[0]))
+                writer.writeheader()
+            writer.writerows(new_rows)
+            fh.flush()
+            rows.extend(new_rows)
+            call += 1
+            if progress is not None:
+                progress(dict(
+                    train_step=int(jnp.min(state.train_step)),
+                    env_steps=int(jnp.sum(state.env_steps)),
+                    eval_return=float(np.mean([r["eval_return"] for r in new_rows])),
+                    wall_s=wall, compile_s=compile_s,
+                ))
+    summary = summarise(cfg, rows)
+    summary["wall_s"] = time.perf_counter() - start
+    summary["compile_s"] = compile_s
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _rows(cfg: Config, state, metrics: dict, results: dict, wall: float) -> list[dict]:
+    host = jax.device_get(dict(metrics, **results))
+    steps = jax.device_get(state.train_step)
+    env_steps = jax.device_get(state.env_steps)
+    rows = []
+    for i in range(cfg.seeds):
+        row = dict(seed=cfg.seed + i, train_step=int(steps[i]), env_steps=int(env_steps[i]),
+                   wall_s=round(wall, 3))
+        row.update({k: float(np.asarray(v)[i]) for k, v in sorted(host.items())})
+        rows.append(row)
+    return rows
+
+
+def summarise(cfg: Config, rows: list[dict]) -> dict:
+    """Final and best returns per seed and across seeds; Cartpole steps until solved; W/D/L."""
+    seeds = sorted({r["seed"] for r in rows})
+    by_seed = {s: [r for r in rows if r["seed"] == s] for s in seeds}
+    final = [by_seed[s][-1]["eval_return"] for s in seeds]
+    best = [max(r["eval_return"] for r in by_seed[s]) for s in seeds]
+    out = dict(
+        env=cfg.env, n=cfg.n, variant=cfg.variant, seeds=seeds,
+        final_return=dict(per_seed=final, mean=float(np.mean(final)), std=float(np.std(final))),
+        best_return=dict(per_seed=best, mean=float(np.mean(best))),
+        train_steps=[by_seed[s][-1]["train_step"] for s in seeds],
+    )
+    if cfg.env == "cartpole":
+        out["steps_until_solved"] = {
+            str(int(t)): steps_until_solved(rows, t) for t in SOLVED_THRESHOLDS}
+    if cfg.env == "tictactoe":
+        for key in ("win", "draw", "loss_rate", "muzero_reward", "opponent_reward"):
+            vals = [by_seed[s][-1][key] for s in seeds]
+            out[key] = dict(per_seed=vals, mean=float(np.mean(vals)), std=float(np.std(vals)))
+    return out
+
+
+def steps_until_solved(rows: list[dict], threshold: float) -> dict:
+    """Per seed: the first evaluation's train step whose mean test return >= ``threshold``.
+    Across seeds: the first evaluation index at which the mean over seeds >= ``threshold``
+    (reported as the mean train step of that evaluation). ``None`` where never reached."""
+    seeds = sorted({r["seed"] for r in rows})
+    per_seed = {}
+    for s in seeds:
+        hits = [r["train_step"] for r in rows if r["seed"] == s and r["eval_return"] >= threshold]
+        per_seed[str(s)] = hits[0] if hits else None
+    evals = [[r for r in rows if r["seed"] == s] for s in seeds]
+    across = None
+    for i in range(min(len(e) for e in evals)):
+        if np.mean([e[i]["eval_return"] for e in evals]) >= threshold:
+            across = int(np.mean([e[i]["train_step"] for e in evals]))
+            break
+    return dict(per_seed=per_seed, across_seeds=across)
+
+
+def eta_seconds(done: int, total: int, elapsed: float) -> float:
+    return math.inf if done <= 0 else elapsed * (total - done) / done

@@ -1,0 +1,109 @@
+"""The MuZero unroll and its losses, with the paper's four-way weighting (SPEC §3.6, §4, §6.5).
+
+Per sample, one trajectory of K+1 predictions gives a *value* loss (reward cross-entropy for
+k >= 1 plus ``value_loss_weight`` * value cross-entropy) and a *policy* loss (policy
+cross-entropy). The paper mixes a real (on-policy) and a simulated (greedy-path) trajectory:
+
+    l = alpha' l_value_real + beta' l_policy_real + gamma' l_value_sim + delta' l_policy_sim
+
+with alpha' = alpha / (alpha + gamma), gamma' = gamma / (alpha + gamma), and beta', delta' alike.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from offzero.networks import MuZeroNet
+from offzero.support import scalar_to_support, support_to_scalar
+
+
+def scale_gradient(x: jax.Array, scale: jax.Array | float) -> jax.Array:
+    """Identity in the forward pass; multiplies the gradient by ``scale`` (muzero-general hooks)."""
+    return x * scale + jax.lax.stop_gradient(x * (1.0 - scale))
+
+
+class Unroll(NamedTuple):
+    policy_logits: jax.Array  # [B, K+1, A]
+    value_logits: jax.Array  # [B, K+1, F]
+    reward_logits: jax.Array  # [B, K+1, F]; entry k = 0 is unused
+
+
+def unroll(net: MuZeroNet, params, s0: jax.Array, actions: jax.Array) -> Unroll:
+    """Unrolls dynamics from ``s0 [B, E]`` with ``actions[:, k]`` feeding step k >= 1.
+
+    The normalised hidden state's gradient is halved between steps; the reward head reads the
+    un-normalised state and is not scaled (SPEC §4.1).
+    """
+    p0, v0 = net.apply(params, s0, method=MuZeroNet.predict)
+
+    def step(s, a):
+        s_next, reward_logits, _ = net.apply(params, s, a, method=MuZeroNet.dynamics)
+        s_next = scale_gradient(s_next, 0.5)
+        p, v = net.apply(params, s_next, method=MuZeroNet.predict)
+        return s_next, (p, v, reward_logits)
+
+    _, (p, v, r) = jax.lax.scan(step, s0, jnp.swapaxes(actions[:, 1:], 0, 1))
+    p, v, r = (jnp.swapaxes(x, 0, 1) for x in (p, v, r))
+    return Unroll(
+        policy_logits=jnp.concatenate([p0[:, None], p], axis=1),
+        value_logits=jnp.concatenate([v0[:, None], v], axis=1),
+        reward_logits=jnp.concatenate([jnp.zeros_like(r[:, :1]), r], axis=1),
+    )
+
+
+def cross_entropy(target: jax.Array, logits: jax.Array) -> jax.Array:
+    return -jnp.sum(target * jax.nn.log_softmax(logits, axis=-1), axis=-1)
+
+
+class TrajectoryLoss(NamedTuple):
+    value: jax.Array  # [B] reward + weighted value loss, gradient-scaled (for the optimiser)
+    policy: jax.Array  # [B] policy loss, gradient-scaled
+    value_ce: jax.Array  # [B] unscaled sum over k of the value cross-entropy (for logging)
+    reward_ce: jax.Array  # [B] unscaled sum over k >= 1 of the reward cross-entropy
+    policy_ce: jax.Array  # [B] unscaled sum over k of the policy cross-entropy
+    predicted_values: jax.Array  # [B, K+1] scalar values, for priorities
+
+
+def trajectory_loss(
+    out: Unroll,
+    value_target: jax.Array,
+    reward_target: jax.Array,
+    policy_target: jax.Array,
+    grad_scale: jax.Array,
+    *,
+    support_size: int,
+    value_loss_weight: float,
+) -> TrajectoryLoss:
+    """Losses of one unroll against ``[B, K+1]`` scalar targets and ``[B, K+1, A]`` policies.
+
+    Steps k >= 1 have their gradient divided by ``grad_scale [B]`` (SPEC §3.6); the step-0 reward
+    loss is skipped.
+    """
+    k = jnp.arange(value_target.shape[1])
+    value_ce = cross_entropy(scalar_to_support(value_target, support_size), out.value_logits)
+    reward_ce = cross_entropy(scalar_to_support(reward_target, support_size), out.reward_logits)
+    reward_ce = jnp.where(k >= 1, reward_ce, 0.0)
+    policy_ce = cross_entropy(policy_target, out.policy_logits)
+    scale = jnp.where(k >= 1, 1.0 / grad_scale[:, None], 1.0)
+    value = jnp.sum(scale_gradient(reward_ce + value_loss_weight * value_ce, scale), axis=1)
+    policy = jnp.sum(scale_gradient(policy_ce, scale), axis=1)
+    return TrajectoryLoss(
+        value=value,
+        policy=policy,
+        value_ce=jnp.sum(value_ce, axis=1),
+        reward_ce=jnp.sum(reward_ce, axis=1),
+        policy_ce=jnp.sum(policy_ce, axis=1),
+        predicted_values=support_to_scalar(out.value_logits, support_size),
+    )
+
+
+def normalise_weights(w: jax.Array) -> jax.Array:
+    """``[4]`` (alpha, beta, gamma, delta) -> (alpha', beta', gamma', delta'); 0/0 gives 0."""
+    alpha, beta, gamma, delta = w[0], w[1], w[2], w[3]
+    v = alpha + gamma
+    p = beta + delta
+    safe = lambda x, d: jnp.where(d > 0, x / jnp.where(d > 0, d, 1.0), 0.0)
+    return jnp.stack([safe(alpha, v), safe(beta, p), safe(gamma, v), safe(delta, p)])

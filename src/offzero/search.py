@@ -1,0 +1,153 @@
+"""MuZero search through ``mctx.muzero_policy``, extended only through its hooks (SPEC §2).
+
+* the root comes from representation + prediction (``RootFnOutput``), with muzero-general's
+  Dirichlet noise drawn over the *legal* root actions only (mctx's own noise is switched off),
+* ``recurrent_fn`` is dynamics + prediction; two-player games use ``discount = -gamma`` so that
+  every node value is from the view of the player to move there,
+* ``qtransform_tree_minmax`` is muzero-general's tree-wide min-max normalisation of Q, offered
+  beside mctx's ``qtransform_by_parent_and_siblings``,
+* actions come from the root visit counts with a temperature (0 = argmax, first maximum).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+
+import chex
+import jax
+import jax.numpy as jnp
+import mctx
+
+from offzero.networks import MuZeroNet
+from offzero.support import support_to_scalar
+
+_NEG = -1e9  # finite "minus infinity" for masked logits
+
+
+def qtransform_tree_minmax(tree: mctx.Tree, node_index: chex.Numeric) -> chex.Array:
+    """Q of ``node_index``'s children normalised by the min/max over *all* visited edges.
+
+    muzero-general keeps one MinMaxStats per search, widened with the value of every edge seen in
+    backup; here the bounds are the min/max of the current Q of every visited edge in the tree
+    (the same set, with current rather than historical values). As in muzero-general, raw Q is used
+    while max <= min, and unvisited children score 0. ``tree`` is unbatched. Returns ``[A]``.
+    """
+    visited = tree.children_visits > 0  # [N, A]
+    all_q = tree.children_rewards + tree.children_discounts * tree.children_values
+    q_max = jnp.max(jnp.where(visited, all_q, -jnp.inf))
+    q_min = jnp.min(jnp.where(visited, all_q, jnp.inf))
+    q = tree.qvalues(node_index)
+    normalised = jnp.where(q_max > q_min, (q - q_min) / jnp.where(q_max > q_min, q_max - q_min, 1.0), q)
+    return jnp.where(tree.children_visits[node_index] > 0, normalised, 0.0)
+
+
+QTRANSFORMS: dict[str, Callable] = {
+    "tree_minmax": qtransform_tree_minmax,
+    "parent_siblings": mctx.qtransform_by_parent_and_siblings,
+}
+
+
+def add_root_noise(
+    key: chex.PRNGKey, prior_logits: chex.Array, legal: chex.Array, alpha: float, fraction: float
+) -> chex.Array:
+    """Mixes Dirichlet(alpha) noise over the legal actions into the prior. ``[B, A]`` logits."""
+    probs = jax.nn.softmax(jnp.where(legal, prior_logits, _NEG), axis=-1)
+    g = jnp.where(legal, jax.random.gamma(key, alpha, prior_logits.shape), 0.0)
+    noise = g / jnp.maximum(jnp.sum(g, axis=-1, keepdims=True), 1e-30)
+    mixed = (1.0 - fraction) * probs + fraction * noise
+    return jnp.where(legal, jnp.log(jnp.maximum(mixed, 1e-30)), _NEG)
+
+
+def make_recurrent_fn(net: MuZeroNet, discount: float, two_player: bool) -> mctx.RecurrentFn:
+    """Dynamics + prediction as an mctx ``recurrent_fn(params, rng, action [B], s [B, E])``."""
+    step_discount = -discount if two_player else discount
+
+    def recurrent_fn(params, rng, action, embedding):
+        del rng
+        s_next, reward_logits, _ = net.apply(params, embedding, action, method=MuZeroNet.dynamics)
+        policy_logits, value_logits = net.apply(params, s_next, method=MuZeroNet.predict)
+        out = mctx.RecurrentFnOutput(
+            reward=support_to_scalar(reward_logits, net.support_size),
+            discount=jnp.full(action.shape, step_discount, jnp.float32),
+            prior_logits=policy_logits,
+            value=support_to_scalar(value_logits, net.support_size),
+        )
+        return out, s_next
+
+    return recurrent_fn
+
+
+def make_root_fn(net: MuZeroNet) -> Callable:
+    """``root_fn(params, embedding [B, E]) -> mctx.RootFnOutput``: prediction at a hidden state."""
+
+    def root_fn(params, embedding):
+        policy_logits, value_logits = net.apply(params, embedding, method=MuZeroNet.predict)
+        return mctx.RootFnOutput(
+            prior_logits=policy_logits,
+            value=support_to_scalar(value_logits, net.support_size),
+            embedding=embedding,
+        )
+
+    return root_fn
+
+
+def make_search(
+    net: MuZeroNet,
+    *,
+    num_simulations: int,
+    discount: float,
+    two_player: bool,
+    dirichlet_alpha: float,
+    dirichlet_fraction: float,
+    pb_c_init: float,
+    pb_c_base: float,
+    qtransform: str,
+) -> Callable:
+    """Returns ``search(params, key, obs [B, ...], legal [B, A], noise: bool) -> PolicyOutput``."""
+    recurrent_fn = make_recurrent_fn(net, discount, two_player)
+    root_fn = make_root_fn(net)
+    policy = functools.partial(
+        mctx.muzero_policy,
+        recurrent_fn=recurrent_fn,
+        num_simulations=num_simulations,
+        qtransform=QTRANSFORMS[qtransform],
+        dirichlet_fraction=0.0,  # our own legal-only noise is already in the root prior
+        pb_c_init=pb_c_init,
+        pb_c_base=pb_c_base,
+    )
+
+    def search(params, key, obs, legal, noise):
+        noise_key, search_key = jax.random.split(key)
+        s0 = net.apply(params, obs, method=MuZeroNet.represent)
+        root = root_fn(params, s0)
+        noisy = add_root_noise(noise_key, root.prior_logits, legal, dirichlet_alpha,
+                               dirichlet_fraction)
+        root = root.replace(prior_logits=jnp.where(noise, noisy, root.prior_logits))
+        return policy(params, search_key, root, invalid_actions=~legal)
+
+    return search
+
+
+def root_value(tree: mctx.Tree) -> chex.Array:
+    """muzero-general's root value: the mean backed-up return, *excluding* the root's own network
+    value that mctx counts as the root's first visit (SPEC §2.10). ``[B]``."""
+    root = mctx.Tree.ROOT_INDEX
+    visits = tree.node_visits[:, root]
+    total = tree.node_values[:, root] * visits - tree.raw_values[:, root]
+    return jnp.where(visits > 1, total / jnp.maximum(visits - 1, 1), tree.raw_values[:, root])
+
+
+def visit_policy(tree: mctx.Tree) -> chex.Array:
+    """Root child-visit distribution ``[B, A]`` (the on-policy policy target)."""
+    visits = tree.children_visits[:, mctx.Tree.ROOT_INDEX].astype(jnp.float32)
+    return visits / jnp.maximum(jnp.sum(visits, axis=-1, keepdims=True), 1.0)
+
+
+def select_action(key: chex.PRNGKey, visit_counts: chex.Array, temperature: chex.Numeric):
+    """Samples ``a ~ N(a)^(1/T)`` per row; ``T = 0`` takes the first most-visited action. ``[B]``."""
+    counts = visit_counts.astype(jnp.float32)
+    greedy = jnp.argmax(counts, axis=-1)
+    logits = jnp.where(counts > 0, jnp.log(jnp.maximum(counts, 1e-30)), -jnp.inf)
+    sampled = jax.random.categorical(key, logits / jnp.maximum(temperature, 1e-6), axis=-1)
+    return jnp.where(temperature > 0, sampled, greedy).astype(jnp.int32)

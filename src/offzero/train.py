@@ -1,0 +1,286 @@
+"""The compiled MuZero loop: self-play, replay, targets, updates and test games (one seed).
+
+``make_train(config)`` returns a :class:`Trainer` whose functions are pure and written for one
+seed; the caller vmaps them over seeds (and variants) and jits them:
+
+    trainer = make_train(cfg)
+    state = jax.jit(jax.vmap(trainer.init))(keys)            # [S] seeds
+    state, metrics = jax.jit(jax.vmap(trainer.run))(state)   # one host call = many moves
+    results = jax.jit(jax.vmap(trainer.evaluate))(state, eval_keys)
+
+``trainer.train(key)`` is the whole run as a single program (a ``lax.scan`` over host calls).
+A *move* is one lock-step step of the ``num_envs`` self-play games followed by
+``train_ratio * num_envs`` train steps, so the ratio of train steps to env steps is fixed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mctx
+import optax
+from flax import struct
+
+from offzero import replay, targets
+from offzero.config import DECAY_BOUNDARIES, Config, base_weights, decays, updates_per_move
+from offzero.envs import make as make_env
+from offzero.envs.opponents import get_opponent
+from offzero.loss import normalise_weights, trajectory_loss, unroll
+from offzero.networks import MuZeroNet
+from offzero.search import make_search, root_value, select_action, visit_policy
+from offzero.support import support_to_scalar
+
+
+@struct.dataclass
+class TrainState:
+    params: Any
+    opt_state: Any
+    buffer: replay.ReplayBuffer
+    env_state: Any  # offzero.envs.State with leading [E]
+    slots: jax.Array  # [E] replay slot of each running game
+    key: jax.Array
+    train_step: jax.Array  # [] completed updates
+    env_steps: jax.Array  # [] environment steps taken
+    weights: jax.Array  # [4] starting (alpha, beta, gamma, delta)
+
+
+class Trainer(NamedTuple):
+    config: Config
+    env: Any
+    net: MuZeroNet
+    init: Callable  # (key, weights [4] | None) -> TrainState
+    run: Callable  # (TrainState) -> (TrainState, metrics of the call)
+    evaluate: Callable  # (TrainState, key) -> dict of test-game results
+    train: Callable  # (key) -> (TrainState, metrics per host call)
+    moves_per_call: int
+    num_calls: int
+
+
+def make_network(cfg: Config, num_actions: int) -> MuZeroNet:
+    return MuZeroNet(
+        num_actions=num_actions,
+        encoding_size=cfg.encoding_size,
+        support_size=cfg.support_size,
+        representation_layers=tuple(cfg.representation_layers),
+        dynamics_layers=tuple(cfg.dynamics_layers),
+        reward_layers=tuple(cfg.reward_layers),
+        value_layers=tuple(cfg.value_layers),
+        policy_layers=tuple(cfg.policy_layers),
+    )
+
+
+def make_optimizer(cfg: Config) -> optax.GradientTransformation:
+    """Adam with coupled L2 (torch ``Adam(weight_decay)``) and lr_init * rate^(step/decay_steps)."""
+    schedule = optax.exponential_decay(cfg.lr_init, cfg.lr_decay_steps, cfg.lr_decay_rate)
+    return optax.chain(
+        optax.add_decayed_weights(cfg.weight_decay),
+        optax.scale_by_adam(b1=0.9, b2=0.999, eps=1e-8),
+        optax.scale_by_learning_rate(schedule),
+    )
+
+
+def temperature_at(cfg: Config, train_step: jax.Array) -> jax.Array:
+    """Visit-count temperature as a function of the training step (SPEC §2.6)."""
+    bounds = jnp.asarray([f * cfg.steps for f in cfg.temperature_fractions], jnp.float32)
+    temps = jnp.asarray(cfg.temperatures, jnp.float32)
+    return temps[jnp.sum(train_step >= bounds)]
+
+
+def weights_at(cfg: Config, weights: jax.Array, train_step: jax.Array) -> jax.Array:
+    """(alpha, beta, gamma, delta) at ``train_step``: gamma/delta decay per SPEC §6.7."""
+    b1, b2 = DECAY_BOUNDARIES[cfg.env]
+    factor = optax.piecewise_constant_schedule(1.0, {b1: 0.5, b2: 0.0})(train_step)
+    decay_gamma, decay_delta = decays(cfg)
+    mult = jnp.asarray([1.0, 1.0, factor if decay_gamma else 1.0, factor if decay_delta else 1.0])
+    return weights * mult
+
+
+def make_train(cfg: Config) -> Trainer:
+    env = make_env(cfg.env, **({"n": cfg.n} if cfg.env == "minigrid" else {}))
+    two_player = env.num_players == 2
+    num_actions = env.num_actions
+    net = make_network(cfg, num_actions)
+    tx = make_optimizer(cfg)
+    E, K, B = cfg.num_envs, cfg.num_unroll_steps, cfg.batch_size
+    upm = updates_per_move(cfg)
+    search_kwargs = dict(
+        discount=cfg.discount, two_player=two_player, dirichlet_alpha=cfg.dirichlet_alpha,
+        dirichlet_fraction=cfg.dirichlet_fraction, pb_c_init=cfg.pb_c_init,
+        pb_c_base=cfg.pb_c_base, qtransform=cfg.qtransform,
+    )
+    search = make_search(net, num_simulations=cfg.num_simulations, **search_kwargs)
+    target_kwargs = dict(num_unroll_steps=K, td_steps=cfg.td_steps, discount=cfg.discount,
+                         two_player=two_player, num_actions=num_actions)
+    opponent = get_opponent(cfg.opponent) if two_player else None
+    v_reset = jax.vmap(env.reset)
+    v_step = jax.vmap(env.step)
+
+    # ---------------------------------------------------------------- init
+    def init(key, weights=None):
+        k_net, k_env, key = jax.random.split(key, 3)
+        dummy_obs = jnp.zeros((1, *env.observation_shape), jnp.float32)
+        params = net.init(k_net, dummy_obs, jnp.zeros((1,), jnp.int32))
+        buffer = replay.init(cfg.buffer_size, env.max_episode_steps, env.observation_shape,
+                             num_actions)
+        buffer, slots = replay.allocate(buffer, jnp.ones((E,), bool))
+        if weights is None:
+            weights = jnp.asarray(base_weights(cfg), jnp.float32)
+        return TrainState(
+            params=params, opt_state=tx.init(params), buffer=buffer,
+            env_state=v_reset(jax.random.split(k_env, E)), slots=slots, key=key,
+            train_step=jnp.zeros((), jnp.int32), env_steps=jnp.zeros((), jnp.int32),
+            weights=jnp.asarray(weights, jnp.float32),
+        )
+
+    # ---------------------------------------------------------------- self-play
+    def self_play_move(ts: TrainState, key) -> TrainState:
+        k_search, k_act, k_reset = jax.random.split(key, 3)
+        state = ts.env_state
+        out = search(ts.params, k_search, state.observation, state.legal_action_mask, True)
+        tree = out.search_tree
+        visits = tree.children_visits[:, mctx.Tree.ROOT_INDEX]
+        action = select_action(k_act, visits, temperature_at(cfg, ts.train_step))
+        nxt = v_step(state, action)
+        buf = replay.write_step(
+            ts.buffer, ts.slots, state.step_count, jnp.ones((E,), bool), state.observation,
+            action, nxt.reward, root_value(tree), visit_policy(tree), state.current_player,
+            state.legal_action_mask,
+        )
+        finished = nxt.done
+        buf = replay.finish(
+            buf, ts.slots, nxt.step_count, nxt.observation, nxt.current_player,
+            nxt.legal_action_mask, finished, td_steps=cfg.td_steps, discount=cfg.discount,
+            two_player=two_player, per_alpha=cfg.per_alpha,
+        )
+        fresh = v_reset(jax.random.split(k_reset, E))
+        env_state = jax.tree.map(
+            lambda f, s: jnp.where(finished.reshape((E,) + (1,) * (s.ndim - 1)), f, s), fresh, nxt
+        )
+        buf, new_slots = replay.allocate(buf, finished)
+        return ts.replace(
+            buffer=buf, env_state=env_state, slots=jnp.where(finished, new_slots, ts.slots),
+            env_steps=ts.env_steps + E,
+        )
+
+    # ---------------------------------------------------------------- training
+    def value_of(params, obs):
+        s = net.apply(params, obs, method=MuZeroNet.represent)
+        _, value_logits = net.apply(params, s, method=MuZeroNet.predict)
+        return support_to_scalar(value_logits, cfg.support_size)
+
+    def loss_fn(params, obs, tg: targets.Targets, is_weight, weights):
+        s0 = net.apply(params, obs, method=MuZeroNet.represent)
+        real = trajectory_loss(
+            unroll(net, params, s0, tg.actions), tg.value, tg.reward, tg.policy, tg.grad_scale,
+            support_size=cfg.support_size, value_loss_weight=cfg.value_loss_weight,
+        )
+        w = normalise_weights(weights)
+        per_sample = w[0] * real.value + w[1] * real.policy
+        loss = jnp.mean(is_weight * per_sample)
+        metrics = dict(
+            loss=loss, value_loss=jnp.mean(real.value_ce), reward_loss=jnp.mean(real.reward_ce),
+            policy_loss=jnp.mean(real.policy_ce),
+        )
+        return loss, (real.predicted_values, metrics)
+
+    def train_step(ts: TrainState, key):
+        k_sample, k_target = jax.random.split(key)
+        buf = ts.buffer
+        g, pos, is_weight = replay.sample(buf, k_sample, B)
+        bpos = jax.vmap(lambda gi, pi: targets.bootstrap_positions(buf, gi, pi, K, cfg.td_steps))(
+            g, pos)
+        obs_b = buf.obs[g[:, None], bpos].reshape((B * (K + 1), *env.observation_shape))
+        v_boot = jax.lax.stop_gradient(value_of(ts.params, obs_b)).reshape(B, K + 1)
+        tg = targets.make_targets(buf, g, pos, v_boot, k_target, **target_kwargs)
+        weights = weights_at(cfg, ts.weights, ts.train_step)
+        grads, (pred_v, metrics) = jax.grad(loss_fn, has_aux=True)(
+            ts.params, buf.obs[g, pos], tg, is_weight, weights)
+        updates, opt_state = tx.update(grads, ts.opt_state, ts.params)
+        params = optax.apply_updates(ts.params, updates)
+        priority = jnp.abs(pred_v - tg.value) ** cfg.per_alpha
+        new_buf = replay.update_priorities(buf, g, pos, priority)
+        do = (buf.games_added > 0) & (ts.train_step < cfg.steps)
+        keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(do, a, b), new, old)
+        metrics = dict(metrics, lr=optax.exponential_decay(
+            cfg.lr_init, cfg.lr_decay_steps, cfg.lr_decay_rate)(ts.train_step))
+        metrics.update({f"w_{n}": w for n, w in zip("abgd", normalise_weights(weights), strict=True)})
+        ts = ts.replace(
+            params=keep(params, ts.params), opt_state=keep(opt_state, ts.opt_state),
+            buffer=buf.replace(priorities=jnp.where(do, new_buf.priorities, buf.priorities)),
+            train_step=ts.train_step + do.astype(jnp.int32),
+        )
+        return ts, (metrics, do)
+
+    def move(ts: TrainState, _):
+        key, k_play, k_train = jax.random.split(ts.key, 3)
+        ts = self_play_move(ts.replace(key=key), k_play)
+        ts, (metrics, did) = jax.lax.scan(train_step, ts, jax.random.split(k_train, upm))
+        n = jnp.maximum(jnp.sum(did), 1)
+        metrics = jax.tree.map(lambda m: jnp.sum(jnp.where(did, m, 0.0)) / n, metrics)
+        return ts, (metrics, jnp.sum(did))
+
+    moves_per_call = max(1, -(-cfg.eval_every // upm))
+
+    def run(ts: TrainState):
+        ts, (metrics, did) = jax.lax.scan(move, ts, None, length=moves_per_call)
+        n = jnp.maximum(jnp.sum(did), 1)
+        metrics = jax.tree.map(lambda m: jnp.sum(m * did) / n, metrics)
+        return ts, metrics
+
+    # ---------------------------------------------------------------- evaluation
+    def evaluate(ts: TrainState, key):
+        """``eval_episodes`` test games at temperature 0 (MuZero moves first in TicTacToe)."""
+        n = cfg.eval_episodes
+        k_reset, key = jax.random.split(key)
+        state = v_reset(jax.random.split(k_reset, n))
+        zeros = jnp.zeros((n,), jnp.float32)
+
+        def cond(carry):
+            state, *_ , t = carry
+            return jnp.any(~state.done) & (t < env.max_episode_steps)
+
+        def body(carry):
+            state, ret_agent, ret_opp, key, t = carry
+            key, k_search, k_opp = jax.random.split(key, 3)
+            out = search(ts.params, k_search, state.observation, state.legal_action_mask,
+                         cfg.eval_noise)
+            visits = out.search_tree.children_visits[:, mctx.Tree.ROOT_INDEX]
+            action = jnp.argmax(visits, axis=-1).astype(jnp.int32)
+            agent_moves = state.current_player == 0
+            if two_player:
+                opp = jax.vmap(opponent)(state, jax.random.split(k_opp, n))
+                action = jnp.where(agent_moves, action, opp)
+            nxt = v_step(state, action)
+            ret_agent = ret_agent + jnp.where(agent_moves, nxt.reward, 0.0)
+            ret_opp = ret_opp + jnp.where(agent_moves, 0.0, nxt.reward)
+            return nxt, ret_agent, ret_opp, key, t + 1
+
+        state, ret_agent, ret_opp, _, _ = jax.lax.while_loop(
+            cond, body, (state, zeros, zeros, key, jnp.zeros((), jnp.int32)))
+        result = dict(eval_return=jnp.mean(ret_agent))
+        if two_player:
+            result.update(
+                win=jnp.mean(ret_agent > 0), loss_rate=jnp.mean(ret_opp > 0),
+                draw=jnp.mean((ret_agent == 0) & (ret_opp == 0)),
+                muzero_reward=jnp.mean(ret_agent), opponent_reward=jnp.mean(ret_opp),
+            )
+        return result
+
+    # Training waits for the first finished game, so allow for one longest game of warm-up.
+    num_calls = -(-cfg.steps // (moves_per_call * upm)) + -(-env.max_episode_steps // moves_per_call)
+
+    def train(key, weights=None):
+        ts = init(key, weights)
+
+        def call(ts, eval_key):
+            ts, metrics = run(ts)
+            results = evaluate(ts, eval_key)
+            return ts, dict(metrics, **results, train_step=ts.train_step, env_steps=ts.env_steps)
+
+        eval_keys = jax.random.split(jax.random.fold_in(key, 1), num_calls)
+        return jax.lax.scan(call, ts, eval_keys)
+
+    return Trainer(cfg, env, net, init, run, evaluate, train, moves_per_call, num_calls)

@@ -1,0 +1,104 @@
+import jax
+import jax.numpy as jnp
+import mctx
+import numpy as np
+
+from offzero.networks import MuZeroNet
+from offzero.search import (
+    add_root_noise,
+    make_search,
+    qtransform_tree_minmax,
+    root_value,
+    select_action,
+    visit_policy,
+)
+
+
+def _tiny_search(two_player=False, qtransform="tree_minmax", sims=8, num_actions=3):
+    net = MuZeroNet(num_actions=num_actions, encoding_size=4, support_size=5)
+    params = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 6)), jnp.zeros((1,), jnp.int32))
+    search = make_search(net, num_simulations=sims, discount=0.9, two_player=two_player,
+                         dirichlet_alpha=0.25, dirichlet_fraction=0.25, pb_c_init=1.25,
+                         pb_c_base=19652.0, qtransform=qtransform)
+    return params, search
+
+
+def test_search_shapes_root_value_and_policy():
+    params, search = _tiny_search()
+    obs = jax.random.normal(jax.random.PRNGKey(1), (5, 6))
+    legal = jnp.ones((5, 3), bool)
+    out = jax.jit(search, static_argnums=4)(params, jax.random.PRNGKey(2), obs, legal, True)
+    tree = out.search_tree
+    root = mctx.Tree.ROOT_INDEX
+    assert tree.node_visits.shape == (5, 9)
+    np.testing.assert_array_equal(tree.node_visits[:, root], 9)
+    pol = visit_policy(tree)
+    np.testing.assert_allclose(pol.sum(-1), 1.0, rtol=1e-6)
+    # muzero-general's root value: mean of the 8 backed-up returns, network value excluded.
+    child_q = (tree.children_rewards[:, root]
+               + tree.children_discounts[:, root] * tree.children_values[:, root])
+    n = tree.children_visits[:, root]
+    expected = jnp.sum(n * child_q, -1) / jnp.sum(n, -1)
+    np.testing.assert_allclose(root_value(tree), expected, rtol=1e-4, atol=1e-5)
+
+
+def test_invalid_root_actions_never_visited_and_two_player_discount():
+    params, search = _tiny_search(two_player=True, qtransform="parent_siblings")
+    obs = jax.random.normal(jax.random.PRNGKey(3), (4, 6))
+    legal = jnp.array([[True, False, True]] * 4)
+    out = search(params, jax.random.PRNGKey(4), obs, legal, True)
+    assert int(out.search_tree.children_visits[:, 0, 1].max()) == 0
+    np.testing.assert_allclose(out.search_tree.children_discounts[:, 0, 0], -0.9)
+
+
+def test_root_noise_only_on_legal_actions():
+    logits = jnp.zeros((1000, 3))
+    legal = jnp.broadcast_to(jnp.array([True, False, True]), (1000, 3))
+    noisy = add_root_noise(jax.random.PRNGKey(0), logits, legal, 0.3, 0.25)
+    probs = jax.nn.softmax(noisy, -1)
+    assert float(probs[:, 1].max()) < 1e-6
+    np.testing.assert_allclose(probs.sum(-1), 1.0, rtol=1e-5)
+    np.testing.assert_allclose(probs[:, 0].mean(), 0.5, atol=0.02)
+    assert float(probs[:, 0].std()) > 0.05  # the noise is really there
+    np.testing.assert_array_equal(add_root_noise(jax.random.PRNGKey(0), logits, legal, 0.3, 0.0)
+                                  [:, 0], jnp.log(0.5 * jnp.ones(1000)))
+
+
+def test_select_action_temperature():
+    counts = jnp.array([[3, 5, 5, 0]] * 4000)
+    greedy = select_action(jax.random.PRNGKey(0), counts, 0.0)
+    np.testing.assert_array_equal(greedy, 1)  # first maximum
+    sampled = select_action(jax.random.PRNGKey(1), counts, 1.0)
+    freq = np.bincount(np.asarray(sampled), minlength=4) / 4000
+    np.testing.assert_allclose(freq, [3 / 13, 5 / 13, 5 / 13, 0], atol=0.03)
+    sharp = select_action(jax.random.PRNGKey(2), counts, 0.25)
+    freq = np.bincount(np.asarray(sharp), minlength=4) / 4000
+    w = np.array([3, 5, 5, 0]) ** 4.0
+    np.testing.assert_allclose(freq, w / w.sum(), atol=0.03)
+
+
+def _hand_tree(children_visits, children_values, children_rewards):
+    """Unbatched tree of 3 nodes, 2 actions, with only the fields the qtransform reads."""
+    n, a = children_visits.shape
+    z = jnp.zeros((n, a))
+    return mctx.Tree(
+        node_visits=jnp.zeros(n, jnp.int32), raw_values=jnp.zeros(n), node_values=jnp.zeros(n),
+        parents=jnp.zeros(n, jnp.int32), action_from_parent=jnp.zeros(n, jnp.int32),
+        children_index=jnp.zeros((n, a), jnp.int32), children_prior_logits=z,
+        children_visits=jnp.asarray(children_visits), children_rewards=jnp.asarray(children_rewards),
+        children_discounts=jnp.ones((n, a)), children_values=jnp.asarray(children_values),
+        embeddings=jnp.zeros((n, 1)), root_invalid_actions=jnp.zeros(a), extra_data=None,
+    )
+
+
+def test_tree_minmax_qtransform_uses_whole_tree():
+    visits = jnp.array([[2, 1], [1, 0], [0, 0]])
+    values = jnp.array([[1.0, 3.0], [5.0, 9.0], [0.0, 0.0]])
+    rewards = jnp.array([[0.0, 0.0], [-1.0, 0.0], [0.0, 0.0]])
+    tree = _hand_tree(visits, values, rewards)
+    # visited edges: Q = 1, 3 (root) and 4 (node 1, action 0); node 1 action 1 is unvisited.
+    np.testing.assert_allclose(qtransform_tree_minmax(tree, 0), [0.0, 2 / 3], rtol=1e-6)
+    np.testing.assert_allclose(qtransform_tree_minmax(tree, 1), [1.0, 0.0], rtol=1e-6)
+    # a single visited edge: max == min, raw Q is used (muzero-general's MinMaxStats rule)
+    one = _hand_tree(jnp.array([[1, 0], [0, 0], [0, 0]]), values, rewards)
+    np.testing.assert_allclose(qtransform_tree_minmax(one, 0), [1.0, 0.0])
