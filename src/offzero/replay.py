@@ -1,0 +1,334 @@
+"""Fixed-capacity replay buffer of whole games with muzero-general's two-level PER (SPEC §3.1-3.2).
+
+Games are written in place while they are played: :func:`allocate` gives a starting game a slot
+(FIFO over ``G`` slots, evicting the oldest), :func:`write_step` writes each move and
+:func:`finish` writes the final observation, the length and the initial priorities. Only finished
+games (``lengths > 0``) are ever sampled. All functions are pure and jit/vmap-able; rows of a
+batch of ``E`` parallel envs that are not starting/active/finishing are no-ops (their scatter index
+is out of bounds and dropped).
+
+Layout (``G`` games, ``T`` = max moves, ``A`` actions), SPEC §2.7:
+
+* ``obs [G, T+1, *obs_shape]``: observation at position t (0 = reset, ``lengths[g]`` = final).
+* ``actions [G, T]``, ``rewards [G, T]``: move at t and its reward to its mover ``to_play[t]``
+  (muzero-general ``action_history[j] = actions[j-1]``, ``reward_history[j] = rewards[j-1]``).
+* ``root_values [G, T]`` (from ``to_play[t]``'s view), ``policies [G, T, A]`` (visit fractions).
+* ``to_play [G, T+1]``, ``legal [G, T+1, A]``.
+* ``lengths [G]``: moves of a finished game, 0 for empty or in-progress slots.
+* ``priorities [G, T]``: position priorities, already ``|err|^alpha``, 0 past the end.
+* ``extras``: name -> ``[G, T, ...]`` extra per-position fields (e.g. off-policy targets).
+
+Sampling (:func:`sample`): ``P(g) ∝ max_t p[g, t]`` over finished games, ``P(t | g) ∝ p[g, t]``
+over ``t < lengths[g]``, IS weight ``1 / (N P(g) P(t|g))`` divided by the batch max, with ``N``
+the number of stored positions. ``PRIORITY_EPS`` is added to every valid position priority so a
+game (or a whole buffer) whose priorities are all zero stays samplable, uniformly over its
+positions, instead of producing NaN probabilities (SPEC §9); with priorities of order 1e-3 or
+more its effect on the distribution is below 1e-3 relative.
+
+When no game is finished, :func:`sample` returns ``game_idx = pos = 0`` and ``is_weight = 0``
+(all finite); the caller gates training on :func:`can_sample`. ``games_added > 0`` is not the
+right test, since :func:`allocate` may have evicted every finished game.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from offzero.targets import n_step_value
+
+PRIORITY_EPS = 1e-6
+
+
+@struct.dataclass
+class ReplayBuffer:
+    """Replay storage; see the module docstring for the layout of each field."""
+
+    obs: jax.Array
+    actions: jax.Array
+    rewards: jax.Array
+    root_values: jax.Array
+    policies: jax.Array
+    to_play: jax.Array
+    legal: jax.Array
+    lengths: jax.Array
+    priorities: jax.Array
+    write_ptr: jax.Array
+    games_added: jax.Array
+    extras: dict[str, jax.Array]
+
+    @property
+    def capacity(self) -> int:
+        return self.lengths.shape[-1]
+
+    @property
+    def max_len(self) -> int:
+        return self.rewards.shape[-1]
+
+
+def init(
+    capacity: int,
+    max_len: int,
+    obs_shape: tuple[int, ...],
+    num_actions: int,
+    extras_spec: dict[str, tuple[tuple[int, ...], jnp.dtype]] | None = None,
+) -> ReplayBuffer:
+    """An empty buffer of ``capacity`` games of at most ``max_len`` moves.
+
+    ``extras_spec`` maps a name to ``(per-position shape, dtype)``; the field is ``[G, T, *shape]``.
+    """
+    g, t, a = capacity, max_len, num_actions
+    extras = {name: jnp.zeros((g, t, *shape), dtype) for name, (shape, dtype) in (extras_spec or {}).items()}
+    return ReplayBuffer(
+        obs=jnp.zeros((g, t + 1, *obs_shape), jnp.float32),
+        actions=jnp.zeros((g, t), jnp.int32),
+        rewards=jnp.zeros((g, t), jnp.float32),
+        root_values=jnp.zeros((g, t), jnp.float32),
+        policies=jnp.zeros((g, t, a), jnp.float32),
+        to_play=jnp.zeros((g, t + 1), jnp.int32),
+        legal=jnp.zeros((g, t + 1, a), bool),
+        lengths=jnp.zeros((g,), jnp.int32),
+        priorities=jnp.zeros((g, t), jnp.float32),
+        write_ptr=jnp.zeros((), jnp.int32),
+        games_added=jnp.zeros((), jnp.int32),
+        extras=extras,
+    )
+
+
+def _target_slots(buf: ReplayBuffer, slots: jax.Array, rows: jax.Array) -> jax.Array:
+    """``[E]`` scatter indices: the slot for selected rows, ``G`` (out of bounds, dropped) else.
+
+    Negative indices would wrap around in ``.at[]``, hence ``G`` rather than -1.
+    """
+    return jnp.where(rows & (slots >= 0), slots, buf.capacity)
+
+
+def allocate(buf: ReplayBuffer, starting: jax.Array) -> tuple[ReplayBuffer, jax.Array]:
+    """Give each starting row the next FIFO slot and mark it empty (evicting the old game).
+
+    Args:
+      starting: ``[E]`` bool. Assumes ``sum(starting) <= G``.
+
+    Returns:
+      ``(buf, slots)``, slots ``[E]`` int32: ``(write_ptr + rank among starting rows) % G`` for
+      starting rows, -1 for the others (the caller keeps its previous slot).
+    """
+    starting = starting.astype(bool)
+    rank = jnp.cumsum(starting.astype(jnp.int32)) - 1
+    slots = jnp.where(starting, (buf.write_ptr + rank) % buf.capacity, -1).astype(jnp.int32)
+    idx = _target_slots(buf, slots, starting)
+    buf = buf.replace(
+        lengths=buf.lengths.at[idx].set(0, mode="drop"),
+        priorities=buf.priorities.at[idx].set(0.0, mode="drop"),
+        write_ptr=((buf.write_ptr + jnp.sum(starting)) % buf.capacity).astype(jnp.int32),
+    )
+    return buf, slots
+
+
+def write_step(
+    buf: ReplayBuffer,
+    slots: jax.Array,
+    t: jax.Array,
+    active: jax.Array,
+    obs: jax.Array,
+    action: jax.Array,
+    reward: jax.Array,
+    root_value: jax.Array,
+    policy: jax.Array,
+    to_play: jax.Array,
+    legal: jax.Array,
+    extras: dict[str, jax.Array] | None = None,
+) -> ReplayBuffer:
+    """Write position ``t`` of each active row's game.
+
+    Args:
+      slots, t: ``[E]`` int32 slot and position (``0 <= t < T``); active: ``[E]`` bool.
+      obs: ``[E, *obs_shape]`` observation at t; action: ``[E]`` move made at t; reward: ``[E]``
+        its reward to the mover; root_value: ``[E]`` search value from ``to_play``'s view;
+        policy: ``[E, A]``; to_play: ``[E]``; legal: ``[E, A]``.
+      extras: optional name -> ``[E, ...]``, a subset of ``buf.extras``.
+    """
+    g = _target_slots(buf, slots, active.astype(bool))
+
+    def put(field: jax.Array, value: jax.Array) -> jax.Array:
+        return field.at[g, t].set(value.astype(field.dtype), mode="drop")
+
+    new_extras = dict(buf.extras)
+    for name, value in (extras or {}).items():
+        new_extras[name] = put(buf.extras[name], value)
+    return buf.replace(
+        obs=put(buf.obs, obs),
+        actions=put(buf.actions, action),
+        rewards=put(buf.rewards, reward),
+        root_values=put(buf.root_values, root_value),
+        policies=put(buf.policies, policy),
+        to_play=put(buf.to_play, to_play),
+        legal=put(buf.legal, legal),
+        extras=new_extras,
+    )
+
+
+def initial_priorities(
+    rewards: jax.Array,
+    to_play: jax.Array,
+    root_values: jax.Array,
+    length: jax.Array,
+    *,
+    td_steps: int,
+    discount: float | jax.Array,
+    two_player: bool,
+    per_alpha: float | jax.Array,
+    legacy_sign: bool = False,
+) -> jax.Array:
+    """``[T]`` priorities ``|root_value_t - z_t|^alpha`` of one game (0 for ``t >= length``).
+
+    ``z_t`` bootstraps from the stored (not reanalysed) root values, as at muzero-general's
+    ``save_game``. Args are one game's rows: rewards ``[T]``, to_play ``[T+1]``, root_values
+    ``[T]``, length ``[]``.
+    """
+    max_len = rewards.shape[0]
+    t = jnp.arange(max_len)
+    boot = root_values[jnp.clip(t + td_steps, 0, max_len - 1)]
+    value = functools.partial(
+        n_step_value, td_steps=td_steps, discount=discount, two_player=two_player, legacy_sign=legacy_sign
+    )
+    z = jax.vmap(value, in_axes=(None, None, None, 0, 0))(rewards, to_play, length, t, boot)
+    return jnp.where(t < length, jnp.abs(root_values - z) ** per_alpha, 0.0)
+
+
+def finish(
+    buf: ReplayBuffer,
+    slots: jax.Array,
+    length: jax.Array,
+    final_obs: jax.Array,
+    final_to_play: jax.Array,
+    final_legal: jax.Array,
+    finished: jax.Array,
+    *,
+    td_steps: int,
+    discount: float | jax.Array,
+    two_player: bool,
+    per_alpha: float | jax.Array,
+    legacy_sign: bool = False,
+) -> ReplayBuffer:
+    """Close the games of the finished rows: final observation, length and initial priorities.
+
+    Args:
+      slots: ``[E]``; length: ``[E]`` int32 number of moves (``1 <= length <= T``); final_obs
+        ``[E, *obs_shape]``, final_to_play ``[E]``, final_legal ``[E, A]`` at position ``length``;
+        finished: ``[E]`` bool.
+      td_steps, discount, two_player, per_alpha, legacy_sign: as in :func:`initial_priorities`.
+    """
+    finished = finished.astype(bool)
+    g = _target_slots(buf, slots, finished)
+    to_play = buf.to_play.at[g, length].set(final_to_play.astype(jnp.int32), mode="drop")
+    safe = jnp.clip(slots, 0, buf.capacity - 1)
+    prio = functools.partial(
+        initial_priorities,
+        td_steps=td_steps,
+        discount=discount,
+        two_player=two_player,
+        per_alpha=per_alpha,
+        legacy_sign=legacy_sign,
+    )
+    rows = jax.vmap(prio)(buf.rewards[safe], to_play[safe], buf.root_values[safe], length)
+    return buf.replace(
+        obs=buf.obs.at[g, length].set(final_obs.astype(jnp.float32), mode="drop"),
+        to_play=to_play,
+        legal=buf.legal.at[g, length].set(final_legal.astype(bool), mode="drop"),
+        lengths=buf.lengths.at[g].set(length.astype(jnp.int32), mode="drop"),
+        priorities=buf.priorities.at[g].set(rows, mode="drop"),
+        games_added=buf.games_added + jnp.sum(finished).astype(jnp.int32),
+    )
+
+
+def num_positions(buf: ReplayBuffer) -> jax.Array:
+    """``[]`` int32 number of positions in finished games (muzero-general ``total_samples``)."""
+    return jnp.sum(buf.lengths)
+
+
+def num_games(buf: ReplayBuffer) -> jax.Array:
+    """``[]`` int32 number of finished games held."""
+    return jnp.sum(buf.lengths > 0).astype(jnp.int32)
+
+
+def can_sample(buf: ReplayBuffer) -> jax.Array:
+    """``[]`` bool, at least one finished game is held (train only then)."""
+    return jnp.any(buf.lengths > 0)
+
+
+def position_weights(buf: ReplayBuffer, eps: float = PRIORITY_EPS) -> jax.Array:
+    """``[G, T]`` unnormalised P(pos|game): ``priority + eps`` for ``t < lengths``, else 0."""
+    valid = jnp.arange(buf.max_len)[None, :] < buf.lengths[:, None]
+    return jnp.where(valid, buf.priorities + eps, 0.0)
+
+
+def sample(
+    buf: ReplayBuffer, key: chex.PRNGKey, batch_size: int, eps: float = PRIORITY_EPS
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Draw ``batch_size`` (game, position) pairs i.i.d. with replacement by two-level PER.
+
+    Args:
+      eps: added to each valid position priority (module docstring); must be > 0.
+
+    Returns:
+      ``game_idx [B]`` int32, ``pos [B]`` int32 and ``is_weight [B]`` float32 (max 1). With no
+      finished game: zeros (check :func:`can_sample`).
+    """
+    if isinstance(eps, float) and eps <= 0.0:
+        raise ValueError("eps must be > 0 to keep all-zero priorities samplable")
+    weights = position_weights(buf, eps)
+    game_w = jnp.max(weights, axis=1)
+    key_game, key_pos = jax.random.split(key)
+    game_idx = jax.random.categorical(key_game, jnp.log(game_w), shape=(batch_size,))
+    row = weights[game_idx]
+    pos = jax.random.categorical(key_pos, jnp.log(row), axis=-1)
+    valid = can_sample(buf)
+    p_game = game_w[game_idx] / jnp.where(valid, jnp.sum(game_w), 1.0)
+    p_pos = jnp.take_along_axis(row, pos[:, None], axis=1)[:, 0]
+    p_pos = p_pos / jnp.where(valid, jnp.sum(row, axis=1), 1.0)
+    denom = num_positions(buf).astype(jnp.float32) * p_game * p_pos
+    w = 1.0 / jnp.where(valid, denom, 1.0)
+    is_weight = jnp.where(valid, w / jnp.max(w), 0.0)
+    zero = jnp.zeros_like(game_idx)
+    return (
+        jnp.where(valid, game_idx, zero).astype(jnp.int32),
+        jnp.where(valid, pos, zero).astype(jnp.int32),
+        is_weight.astype(jnp.float32),
+    )
+
+
+def update_priorities(
+    buf: ReplayBuffer, game_idx: jax.Array, pos: jax.Array, new_priority: jax.Array
+) -> ReplayBuffer:
+    """Overwrite positions ``pos .. pos+K`` of each sample with ``new_priority``, clipped at its end.
+
+    Args:
+      game_idx, pos: ``[B]`` from :func:`sample`.
+      new_priority: ``[B, K+1]`` already ``|v_hat_k - z_k|^alpha`` (the caller applies alpha, as
+        muzero-general's trainer does). Entries at ``pos + k >= lengths[g]`` are dropped, so a slot
+        re-allocated since sampling (length 0) is left alone. Where two samples write the same
+        position, which one wins is unspecified. The game priority is the max, recomputed at
+        sampling time.
+    """
+    batch, k1 = new_priority.shape
+    chex.assert_shape([game_idx, pos], (batch,))
+    j = pos[:, None] + jnp.arange(k1)[None, :]
+    inside = j < buf.lengths[game_idx][:, None]
+    g = jnp.where(inside, game_idx[:, None], buf.capacity)
+    priorities = buf.priorities.at[g, j].set(new_priority.astype(jnp.float32), mode="drop")
+    return buf.replace(priorities=priorities)
+
+
+def gather_obs(buf: ReplayBuffer, game_idx: jax.Array, pos: jax.Array) -> jax.Array:
+    """``[B, *obs_shape]`` observations at the sampled positions."""
+    return buf.obs[game_idx, pos]
+
+
+def gather_extras(buf: ReplayBuffer, game_idx: jax.Array, pos: jax.Array) -> dict[str, jax.Array]:
+    """name -> ``[B, ...]`` extra per-position fields at the sampled positions."""
+    return {name: field[game_idx, pos] for name, field in buf.extras.items()}

@@ -1,0 +1,260 @@
+"""Tests of the replay buffer (offzero.replay, SPEC §3.1-3.2, §9): storage, PER sampling, priorities."""
+
+from __future__ import annotations
+
+import functools
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from offzero import replay
+
+SMALL, LARGE = 64, 100_000  # two batch sizes, so sample compiles twice per buffer shape
+_sample = jax.jit(replay.sample, static_argnums=2)
+_update = jax.jit(replay.update_priorities)
+_allocate = jax.jit(replay.allocate)
+_write = jax.jit(replay.write_step)
+_finish = jax.jit(replay.finish, static_argnames=("td_steps", "two_player"))
+
+
+def table(lengths, priorities):
+    """A 4-game, T = 5 buffer with hand-set lengths and priority rows (padded with zeros)."""
+    prio = np.zeros((4, 5), np.float32)
+    for g, row in enumerate(priorities):
+        prio[g, : len(row)] = row
+    lengths = np.pad(np.asarray(lengths, np.int32), (0, 4 - len(lengths)))
+    return replay.init(4, 5, (1,), 2).replace(lengths=jnp.asarray(lengths), priorities=jnp.asarray(prio))
+
+
+def counts(game_idx, pos, shape=(4, 5)):
+    c = np.zeros(shape)
+    np.add.at(c, (np.asarray(game_idx), np.asarray(pos)), 1)
+    return c
+
+
+def rows(e, value, dtype=jnp.float32):
+    return jnp.full((e,), value, dtype)
+
+
+def test_allocate_write_finish_with_inactive_rows():
+    buf = replay.init(4, 6, (2,), 3, extras_spec={"greedy": ((2,), jnp.int32)})
+    buf, slots = _allocate(buf, jnp.array([True, False, True]))
+    np.testing.assert_array_equal(slots, [0, -1, 1])
+    assert int(buf.write_ptr) == 2
+    obs = jnp.array([[1.0, 1.0], [2.0, 2.0], [3.0, 3.0]])
+    kw = dict(
+        obs=obs,
+        action=jnp.array([1, 2, 0]),
+        reward=jnp.array([0.5, 0.6, 0.7]),
+        root_value=jnp.array([4.0, 5.0, 6.0]),
+        policy=jnp.full((3, 3), 1 / 3),
+        to_play=jnp.array([0, 0, 0]),
+        legal=jnp.ones((3, 3), bool),
+        extras={"greedy": jnp.array([[1, 2], [3, 4], [5, 6]], jnp.int32)},
+    )
+    # Row 1 is "active" but has slot -1: it must not wrap around to slot G-1.
+    buf = _write(buf, slots, jnp.array([0, 0, 0]), jnp.array([True, True, False]), **kw)
+    buf = _write(buf, slots, jnp.array([1, 1, 1]), jnp.array([True, False, True]), **kw)
+    np.testing.assert_allclose(buf.obs[0, :2], [[1, 1], [1, 1]])
+    np.testing.assert_allclose(buf.rewards[0, :2], [0.5, 0.5])
+    np.testing.assert_array_equal(buf.extras["greedy"][0, 0], [1, 2])
+    np.testing.assert_allclose(buf.rewards[1], [0, 0.7, 0, 0, 0, 0])  # t = 0 inactive
+    assert float(jnp.abs(buf.obs[2:]).sum()) == 0.0 and float(jnp.abs(buf.rewards[3]).sum()) == 0
+    buf = _finish(
+        buf,
+        slots,
+        jnp.array([2, 0, 0]),
+        jnp.full((3, 2), 9.0),
+        jnp.array([1, 1, 1]),
+        jnp.ones((3, 3), bool),
+        jnp.array([True, False, False]),
+        td_steps=2,
+        discount=1.0,
+        two_player=False,
+        per_alpha=0.5,
+    )
+    np.testing.assert_array_equal(buf.lengths, [2, 0, 0, 0])
+    assert int(buf.games_added) == 1
+    np.testing.assert_allclose(buf.obs[0, 2], [9, 9])
+    np.testing.assert_allclose(buf.obs[1, 2], [0, 0])  # the in-progress game is untouched
+    assert int(buf.to_play[0, 2]) == 1 and bool(buf.legal[0, 2].all())
+    # z_0 = 0.5 + 0.5 = 1, z_1 = 0.5: priorities |4 - z|^0.5.
+    np.testing.assert_allclose(buf.priorities[0], [np.sqrt(3), np.sqrt(3.5), 0, 0, 0, 0], rtol=1e-6)
+    assert float(buf.priorities[1:].sum()) == 0.0
+
+
+def test_fifo_eviction_wraps_and_in_progress_never_sampled():
+    buf = replay.init(4, 5, (1,), 2)
+    buf, s1 = _allocate(buf, jnp.array([True, True]))
+    buf, s2 = _allocate(buf, jnp.array([False, True]))
+    np.testing.assert_array_equal(s1, [0, 1])
+    np.testing.assert_array_equal(s2, [-1, 2])
+    # Finish slots 0 and 2 with one-move games.
+    slots = jnp.array([0, 2])
+    buf = _write(
+        buf,
+        slots,
+        jnp.array([0, 0]),
+        jnp.array([True, True]),
+        obs=jnp.zeros((2, 1)),
+        action=jnp.array([0, 1]),
+        reward=jnp.array([1.0, 1.0]),
+        root_value=jnp.array([0.0, 3.0]),
+        policy=jnp.full((2, 2), 0.5),
+        to_play=jnp.zeros(2, jnp.int32),
+        legal=jnp.ones((2, 2), bool),
+    )
+    buf = _finish(
+        buf,
+        slots,
+        jnp.array([1, 1]),
+        jnp.zeros((2, 1)),
+        jnp.zeros(2, jnp.int32),
+        jnp.ones((2, 2), bool),
+        jnp.array([True, True]),
+        td_steps=1,
+        discount=jnp.float32(1.0),
+        two_player=False,
+        per_alpha=jnp.float32(1.0),
+    )
+    np.testing.assert_array_equal(buf.lengths, [1, 0, 1, 0])
+    np.testing.assert_allclose(buf.priorities[:, 0], [1.0, 0.0, 2.0, 0.0])
+    # Two more games start: slots 3 and then 0 (wrapping, evicting the oldest game).
+    buf, s3 = _allocate(buf, jnp.array([True, True]))
+    np.testing.assert_array_equal(s3, [3, 0])
+    assert int(buf.write_ptr) == 1 and int(buf.games_added) == 2
+    np.testing.assert_array_equal(buf.lengths, [0, 0, 1, 0])
+    np.testing.assert_allclose(buf.priorities[0], 0.0)
+    # Stale priorities in in-progress slots must not make them samplable.
+    buf = buf.replace(priorities=buf.priorities.at[jnp.array([0, 1, 3])].set(100.0))
+    game_idx, pos, _ = _sample(buf, jax.random.PRNGKey(0), SMALL)
+    assert np.all(np.asarray(game_idx) == 2) and np.all(np.asarray(pos) == 0)
+
+
+def test_sampling_frequencies_match_two_level_per():
+    priorities = [[1, 2, 1, 9, 9], [5, 5, 5, 5, 5], [4, 1, 9], [0.5, 0.5, 3, 1]]
+    buf = table([3, 0, 2, 4], priorities)  # game 1 in progress, entries past each end ignored
+    expected = np.zeros((4, 5))
+    expected[0, :3] = 2 / 9 * np.array([1, 2, 1]) / 4
+    expected[2, :2] = 4 / 9 * np.array([4, 1]) / 5
+    expected[3, :4] = 3 / 9 * np.array([0.5, 0.5, 3, 1]) / 5
+    n = LARGE
+    game_idx, pos, _ = _sample(buf, jax.random.PRNGKey(42), n)
+    c = counts(game_idx, pos)
+    assert c[expected == 0].sum() == 0
+    cells = expected > 0
+    chi2 = np.sum((c[cells] - n * expected[cells]) ** 2 / (n * expected[cells]))
+    assert chi2 < 27.9, chi2  # 8 degrees of freedom, p = 0.0005
+    # Flat PER over positions would be far off: the test can tell the two apart.
+    flat = np.where(cells, np.array(buf.priorities), 0) / np.where(cells, buf.priorities, 0).sum()
+    assert np.sum((c[cells] - n * flat[cells]) ** 2 / (n * flat[cells])) > 1000
+
+
+def test_is_weights_exact():
+    buf = table([2, 1], [[1, 3], [2]])
+    game_idx, pos, w = _sample(buf, jax.random.PRNGKey(3), SMALL)
+    # P(g) = [3/5, 2/5], P(pos|0) = [1/4, 3/4], N = 3: w = 1 / (N P(g) P(pos|g)).
+    raw = {(0, 0): 20 / 9, (0, 1): 20 / 27, (1, 0): 5 / 6}
+    drawn = [(int(g), int(p)) for g, p in zip(game_idx, pos, strict=True)]
+    assert set(drawn) == set(raw)
+    top = max(raw[d] for d in drawn)
+    np.testing.assert_allclose(w, [raw[d] / top for d in drawn], rtol=1e-5)
+    assert float(jnp.max(w)) == pytest.approx(1.0)
+
+
+def test_update_priorities_clips_at_game_end():
+    buf = table([3, 0, 5], [[0.5, 0.5, 0.5], [], [0.5] * 5])
+    game_idx = jnp.array([0, 0, 1, 2])
+    pos = jnp.array([2, 0, 0, 3])
+    new = jnp.array([[7.0, 8.0], [1.0, 2.0], [4.0, 5.0], [6.0, 3.0]])
+    buf = _update(buf, game_idx, pos, new)
+    np.testing.assert_allclose(buf.priorities[0], [1, 2, 7, 0, 0])  # 8 falls past the end
+    np.testing.assert_allclose(buf.priorities[1], 0.0)  # in-progress slot untouched
+    np.testing.assert_allclose(buf.priorities[2], [0.5, 0.5, 0.5, 6, 3])
+
+
+def test_all_zero_priorities_guard():
+    buf = table([2, 3], [[0, 0], [0, 0, 0]])
+    with jax.debug_nans(True):
+        game_idx, pos, w = _sample(buf, jax.random.PRNGKey(0), LARGE)
+    c = counts(game_idx, pos)
+    np.testing.assert_allclose(c[0, :2] / LARGE, [0.25, 0.25], atol=0.005)  # uniform games,
+    np.testing.assert_allclose(c[1, :3] / LARGE, [1 / 6] * 3, atol=0.005)  # uniform positions
+    # w = 1/(5 * 1/2 * 1/T_g): 0.8 for game 0, 1.2 for game 1, then / max.
+    np.testing.assert_allclose(w, np.where(np.asarray(game_idx) == 0, 2 / 3, 1.0), rtol=1e-5)
+    # One all-zero game among others: effectively never drawn, and nothing is NaN.
+    buf = table([2, 3], [[0, 0], [1, 1, 1]])
+    game_idx, _, w = _sample(buf, jax.random.PRNGKey(1), LARGE)
+    assert np.all(np.asarray(game_idx) == 1) and np.all(np.isfinite(w))
+
+
+def test_empty_buffer_returns_zero_weights():
+    buf = table([], [])
+    assert not bool(replay.can_sample(buf))
+    with jax.debug_nans(True):
+        game_idx, pos, w = _sample(buf, jax.random.PRNGKey(0), SMALL)
+    np.testing.assert_array_equal(game_idx, 0)
+    np.testing.assert_array_equal(pos, 0)
+    np.testing.assert_array_equal(w, 0.0)
+    assert game_idx.dtype == jnp.int32 and w.shape == (SMALL,)
+    # games_added > 0 does not imply samplable: the only finished game was evicted.
+    buf = table([2], [[1, 1]]).replace(games_added=jnp.int32(1), write_ptr=jnp.int32(0))
+    assert bool(replay.can_sample(buf)) and int(replay.num_positions(buf)) == 2
+    buf, _ = _allocate(buf, jnp.array([True]))
+    assert not bool(replay.can_sample(buf)) and int(buf.games_added) == 1
+
+
+def test_initial_priorities_by_hand():
+    # Rewards 1, gamma 0.5, n = 2, alpha 0.5, root values [3, 2.5, 1.5, 0.5]:
+    # z = [1 + .5 + .25*1.5, 1 + .5 + .25*.5, 1 + .5, 1] = [1.875, 1.625, 1.5, 1].
+    rewards = jnp.array([1.0, 1.0, 1.0, 1.0, 0.0, 0.0])
+    root = jnp.array([3.0, 2.5, 1.5, 0.5, 0.0, 0.0])
+    prio = jax.jit(replay.initial_priorities, static_argnames=("td_steps", "two_player"))(
+        rewards,
+        jnp.zeros(7, jnp.int32),
+        root,
+        jnp.int32(4),
+        td_steps=2,
+        discount=0.5,
+        two_player=False,
+        per_alpha=0.5,
+    )
+    expected = np.sqrt([1.125, 0.875, 0.0, 0.5, 0.0, 0.0])
+    np.testing.assert_allclose(prio, expected, rtol=1e-6)
+
+
+def test_sample_vmaps_over_buffers_and_compiles_once():
+    b1 = table([3, 0, 2, 4], [[1, 2, 1], [], [4, 1], [0.5, 0.5, 3, 1]])
+    b2 = table([1, 5], [[2], [1, 1, 1, 1, 8]])
+    stacked = jax.tree.map(lambda a, b: jnp.stack([a, b]), b1, b2)
+    keys = jax.random.split(jax.random.PRNGKey(7), 2)
+
+    @jax.jit
+    @chex.assert_max_traces(n=1)
+    def two(buf, key):
+        return jax.vmap(functools.partial(replay.sample, batch_size=SMALL))(buf, key)
+
+    game_idx, pos, w = two(stacked, keys)
+    two(stacked, keys[::-1])  # new values, same shapes: no retrace
+    assert game_idx.shape == pos.shape == w.shape == (2, SMALL)
+    for i, b in enumerate((b1, b2)):
+        g, p, wi = _sample(b, keys[i], SMALL)
+        np.testing.assert_array_equal(game_idx[i], g)
+        np.testing.assert_array_equal(pos[i], p)
+        np.testing.assert_allclose(w[i], wi, rtol=1e-6)
+    assert set(np.asarray(game_idx[1]).tolist()) <= {0, 1}
+    assert np.all(np.asarray(pos) < np.asarray(stacked.lengths)[np.arange(2)[:, None], game_idx])
+
+
+def test_gather_helpers():
+    buf = replay.init(2, 3, (2,), 2, extras_spec={"mask": ((4,), bool)})
+    mask = np.ones((2, 3, 4), bool)
+    mask[1, 2] = False
+    buf = buf.replace(obs=jnp.asarray(np.arange(16.0).reshape(2, 4, 2)), extras={"mask": jnp.asarray(mask)})
+    obs = jax.jit(replay.gather_obs)(buf, jnp.array([1, 0]), jnp.array([3, 1]))
+    np.testing.assert_allclose(obs, [[14, 15], [2, 3]])
+    ex = jax.jit(replay.gather_extras)(buf, jnp.array([1]), jnp.array([2]))
+    assert ex["mask"].shape == (1, 4) and not bool(ex["mask"].any())
