@@ -1,0 +1,340 @@
+"""Greedy paths through `mctx` search trees, as off-policy MuZero training targets.
+
+Borges & Oliveira ("Combining Off and On-Policy Training in Model-Based RL") reuse the search
+tree built at play time: from the root they follow the most-visited child until a node has no
+visited child, giving a simulated trajectory a^1..a^N with node values v^0..v^N and visit
+policies pi^0..pi^N. If N is below the unroll length K they search again from the leaf. The
+rewards along the path (from a cloned env, or the model) and the node values give n-step value
+targets z^k with a look-ahead that shrinks to 0 at the end of the path.
+
+This module needs only jax, chex and mctx: copy it into any mctx project.
+
+Shapes: B batch, A actions, L = `max_len` (path length cap), "..." the embedding's own shape.
+Perspective: all values are mctx's, i.e. `node_values[k]` is the value of node s^k in the frame
+the search backs up in; with the usual two-player convention (`recurrent_fn` returns discount
+-1) that is the player to move at s^k, and `rewards[k]` is the reward to the player making move
+k+1 (the player to move at s^k).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import mctx
+
+__all__ = [
+    "PAD_ACTION", "ExtendInfo", "GreedyPath", "extend_greedy_path", "greedy_path",
+    "greedy_value_targets",
+]
+
+PAD_ACTION = 0  # actions past the path's end: a valid index, so it is safe to embed or step.
+RootFn = Callable[[Any, chex.PRNGKey, Any], mctx.RootFnOutput]
+QTransform = Callable[[mctx.Tree, chex.Array], chex.Array]
+
+
+@chex.dataclass(frozen=True)
+class GreedyPath:
+    """A greedy path per batch row, padded to fixed length (``mask`` says what is real).
+
+    actions: ``[B, L]`` int32, a^{k+1} taken at node s^k; ``PAD_ACTION`` (0) past the end.
+    node_indices: ``[B, L+1]`` int32, index of s^k in the tree passed to `greedy_path`;
+      ``mctx.Tree.UNVISITED`` (-1) at padding and at nodes appended by `extend_greedy_path`.
+    segments: ``[B, L+1]`` int32, which search supplied the statistics of s^k: 0 the original
+      tree, r >= 1 the r-th extra search of `extend_greedy_path`; -1 at padding.
+    node_values: ``[B, L+1]`` tree.node_values at s^k (search value; mctx counts the node's own
+      network value as one visit); 0 at padding.
+    raw_values: ``[B, L+1]`` tree.raw_values at s^k (the network's value); 0 at padding.
+    visits: ``[B, L+1]`` int32 tree.node_visits at s^k; 0 at padding.
+    rewards: ``[B, L]`` tree.children_rewards of edge s^k -> s^{k+1} (the model's predicted
+      u^{k+1}); 0 past the end.
+    discounts: ``[B, L]`` tree.children_discounts of that edge; 0 past the end.
+    policies: ``[B, L+1, A]`` children_visits / sum at s^k; uniform 1/A where s^k has no visited
+      child (the leaf) and at padding.
+    embeddings: ``[B, L+1, ...]`` tree.embeddings at s^k (a pytree like the tree's); 0 at padding.
+    lengths: ``[B]`` int32, the number of actions N (0..L).
+    mask: ``[B, L+1]`` bool, True for nodes s^0..s^N.
+    """
+
+    actions: chex.Array
+    node_indices: chex.Array
+    segments: chex.Array
+    node_values: chex.Array
+    raw_values: chex.Array
+    visits: chex.Array
+    rewards: chex.Array
+    discounts: chex.Array
+    policies: chex.Array
+    embeddings: Any
+    lengths: chex.Array
+    mask: chex.Array
+
+
+class ExtendInfo(NamedTuple):
+    """What `extend_greedy_path` did: ``[B]`` arrays, then scalars."""
+
+    lengths_before: chex.Array  # [B] int32
+    lengths_after: chex.Array  # [B] int32
+    extended: chex.Array  # [B] bool, the row needed (and got) extra searches
+    fraction_extended: chex.Array  # [] float32
+    num_rounds: chex.Array  # [] int32, searches run (each over the whole batch)
+
+
+def _masked(x: chex.Array, mask: chex.Array) -> chex.Array:
+    """Zeros ``x [n, ...]`` where ``mask [n]`` is False."""
+    mask = mask.reshape(mask.shape + (1,) * (x.ndim - 1))
+    return jnp.where(mask, x, jnp.zeros_like(x))
+
+
+def _greedy_path_one(tree: mctx.Tree, max_len: int) -> GreedyPath:
+    """`greedy_path` for one unbatched tree (fields without the B axis)."""
+    num_actions = tree.children_visits.shape[-1]
+
+    def step(carry, _):
+        node, alive = carry
+        child_visits = tree.children_visits[node]  # [A]
+        action = jnp.argmax(child_visits).astype(jnp.int32)  # the first maximum wins ties
+        child = tree.children_index[node, action]
+        moves = alive & (child_visits[action] > 0) & (child != mctx.Tree.UNVISITED)
+        next_node = jnp.where(moves, child, node)
+        out = (jnp.where(moves, action, PAD_ACTION), jnp.where(moves, child, mctx.Tree.UNVISITED))
+        return (next_node, moves), (out, moves)
+
+    root = jnp.asarray(mctx.Tree.ROOT_INDEX, jnp.int32)
+    _, ((actions, children), moved) = jax.lax.scan(
+        step, (root, jnp.asarray(True)), None, length=max_len)
+    length = jnp.sum(moved).astype(jnp.int32)
+    node_indices = jnp.concatenate([root[None], children]).astype(jnp.int32)
+    mask = jnp.arange(max_len + 1) <= length
+    nodes = jnp.where(mask, node_indices, 0)  # safe gather indices
+    parents = nodes[:-1]
+
+    counts = tree.children_visits[nodes].astype(tree.node_values.dtype)  # [L+1, A]
+    total = jnp.sum(counts, axis=-1, keepdims=True)
+    policies = jnp.where((total > 0) & mask[:, None],
+                         counts / jnp.maximum(total, 1), 1.0 / num_actions)
+    return GreedyPath(
+        actions=actions.astype(jnp.int32),
+        node_indices=node_indices,
+        segments=jnp.where(mask, 0, -1).astype(jnp.int32),
+        node_values=_masked(tree.node_values[nodes], mask),
+        raw_values=_masked(tree.raw_values[nodes], mask),
+        visits=_masked(tree.node_visits[nodes], mask).astype(jnp.int32),
+        rewards=_masked(tree.children_rewards[parents, actions], moved),
+        discounts=_masked(tree.children_discounts[parents, actions], moved),
+        policies=policies,
+        embeddings=jax.tree.map(lambda e: _masked(e[nodes], mask), tree.embeddings),
+        lengths=length,
+        mask=mask,
+    )
+
+
+def greedy_path(tree: mctx.Tree, max_len: int) -> GreedyPath:
+    """The greedy path of each tree in a batch (SPEC §6.1).
+
+    From the root, repeatedly move to the child with the most visits (ties: lowest action
+    index), stopping at a node with no visited child or after ``max_len`` actions. So the leaf
+    s^N has >= 1 visit and a real value. Pure and jit-able (``max_len`` is static).
+
+    Args:
+      tree: a batched `mctx.Tree`, e.g. ``mctx.muzero_policy(...).search_tree``.
+      max_len: L, the most actions a path may hold; it sets every output shape.
+
+    Returns:
+      A `GreedyPath` with ``[B, L]`` edge and ``[B, L+1]`` node arrays (see its docstring).
+    """
+    return jax.vmap(_greedy_path_one, in_axes=(0, None))(tree, max_len)
+
+
+def _splice_one(old: GreedyPath, new: GreedyPath, need: chex.Array,
+                segment: chex.Array) -> GreedyPath:
+    """Replaces ``old``'s leaf and appends ``new`` (rooted at that leaf) where ``need``."""
+    max_len = old.actions.shape[0]
+    start = old.lengths
+    q = jnp.arange(max_len + 1) - start  # position in ``new`` of each output node
+    take = need & (q >= 0) & (q <= new.lengths)
+    qn = jnp.clip(q, 0, max_len)
+    qe = q[:-1]  # the edge leaving output node p is new's edge p - start
+    take_edge = need & (qe >= 0) & (qe < new.lengths)
+    qe = jnp.clip(qe, 0, max_len - 1)
+
+    def pick(o, n, t, idx):
+        t = t.reshape(t.shape + (1,) * (o.ndim - 1))
+        return jnp.where(t, n[idx], o)
+
+    lengths = jnp.where(need, jnp.minimum(start + new.lengths, max_len), start)
+    return GreedyPath(
+        actions=pick(old.actions, new.actions, take_edge, qe),
+        # The old leaf keeps its index in the original tree; appended nodes have none there.
+        node_indices=jnp.where(take & (q > 0), mctx.Tree.UNVISITED, old.node_indices),
+        segments=jnp.where(take, segment, old.segments).astype(jnp.int32),
+        node_values=pick(old.node_values, new.node_values, take, qn),
+        raw_values=pick(old.raw_values, new.raw_values, take, qn),
+        visits=pick(old.visits, new.visits, take, qn),
+        rewards=pick(old.rewards, new.rewards, take_edge, qe),
+        discounts=pick(old.discounts, new.discounts, take_edge, qe),
+        policies=pick(old.policies, new.policies, take, qn),
+        embeddings=jax.tree.map(lambda o, n: pick(o, n, take, qn), old.embeddings,
+                                new.embeddings),
+        lengths=lengths,
+        mask=jnp.arange(max_len + 1) <= lengths,
+    )
+
+
+def extend_greedy_path(
+    path: GreedyPath,
+    *,
+    params: Any,
+    rng_key: chex.PRNGKey,
+    root_fn: RootFn,
+    recurrent_fn: mctx.RecurrentFn,
+    min_len: int,
+    num_simulations: int,
+    max_rounds: int | chex.Array | None = None,
+    max_depth: int | None = None,
+    dirichlet_fraction: chex.Numeric = 0.0,
+    dirichlet_alpha: chex.Numeric = 0.3,
+    qtransform: QTransform = mctx.qtransform_by_parent_and_siblings,
+    invalid_actions: chex.Array | Callable[[Any], chex.Array] | None = None,
+    **search_kwargs: Any,
+) -> tuple[GreedyPath, ExtendInfo]:
+    """Searches again from the leaf of every path shorter than K = ``min_len`` (SPEC §6.2).
+
+    Each round runs one ``mctx.muzero_policy`` search of ``num_simulations`` over the whole
+    batch, rooted at each path's leaf embedding, takes the new tree's greedy path and splices it
+    onto the rows that are still shorter than K (other rows are left untouched), truncating at
+    L. A round adds >= 1 action, so K rounds suffice; the loop (a ``lax.while_loop``) stops as
+    soon as no row is short, or after ``max_rounds`` (default K). Cost: up to ``max_rounds``
+    full batched searches, plus one `greedy_path` each; under ``vmap`` every instance waits for
+    the slowest.
+
+    Splice convention: the old leaf s^N is the new search's root and is not duplicated. Its
+    statistics (value, raw value, visits, policy, embedding) are replaced by the new root's:
+    mctx initialises a root with its network value as one visit, so the new root value is
+    (v_net + sum of S backed-up returns) / (S + 1) -- exactly the old leaf's single visit plus S
+    more, as muzero-general's ``override_root_with=leaf`` gives. The old policy there was
+    uniform (no visited child). The leaf keeps its ``node_indices`` entry; appended nodes get
+    ``mctx.Tree.UNVISITED`` (their tree is discarded) and ``segments`` = the round (1, 2, ...)
+    whose search supplied a node's statistics, including the replaced leaf's.
+
+    Randomness: round r (from 0) uses ``root_key, search_key = jax.random.split(
+    jax.random.fold_in(rng_key, r))`` for ``root_fn`` and ``mctx.muzero_policy``.
+
+    Args:
+      path: ``[B, ...]`` greedy paths, e.g. from `greedy_path`; L is taken from it.
+      params: forwarded to ``root_fn`` and ``recurrent_fn``.
+      rng_key: PRNG key.
+      root_fn: ``root_fn(params, rng_key, embedding [B, ...]) -> mctx.RootFnOutput``, the
+        prediction network at a (latent) embedding: prior logits ``[B, A]``, value ``[B]``, and
+        the embedding to search from (usually the same one).
+      recurrent_fn: the search's ``mctx.RecurrentFn``.
+      min_len: K, the minimum number of actions wanted (static, <= L).
+      num_simulations: simulations per extra search (static).
+      max_rounds: most extra searches (an int or int array; may be traced); defaults to K.
+      max_depth, qtransform, dirichlet_fraction, dirichlet_alpha: as in ``mctx.muzero_policy``;
+        no root noise by default (SPEC §7.11).
+      invalid_actions: ``[B, A]`` mask (1 = invalid) for every new root, or a function of the
+        leaf embedding returning one; None: all actions valid, as at interior nodes.
+      **search_kwargs: passed to ``mctx.muzero_policy`` (pb_c_init, pb_c_base, loop_fn, ...).
+
+    Returns:
+      ``(path, info)``: the extended `GreedyPath` (same shapes) and an `ExtendInfo`.
+    """
+    max_len = path.actions.shape[-1]
+    if not 0 <= min_len <= max_len:
+        raise ValueError(f"min_len={min_len} must be in [0, max_len={max_len}].")
+    max_rounds = min_len if max_rounds is None else max_rounds
+    batch_range = jnp.arange(path.lengths.shape[0])
+
+    def cond(state):
+        r, p = state
+        return (r < max_rounds) & jnp.any(p.lengths < min_len)
+
+    def body(state):
+        r, p = state
+        need = p.lengths < min_len
+        root_key, search_key = jax.random.split(jax.random.fold_in(rng_key, r))
+        leaf = jax.tree.map(lambda e: e[batch_range, p.lengths], p.embeddings)
+        mask = invalid_actions(leaf) if callable(invalid_actions) else invalid_actions
+        out = mctx.muzero_policy(
+            params, search_key, root_fn(params, root_key, leaf), recurrent_fn,
+            num_simulations=num_simulations, invalid_actions=mask, max_depth=max_depth,
+            qtransform=qtransform, dirichlet_fraction=dirichlet_fraction,
+            dirichlet_alpha=dirichlet_alpha, **search_kwargs)
+        segment = greedy_path(out.search_tree, max_len)
+        p = jax.vmap(_splice_one, in_axes=(0, 0, 0, None))(p, segment, need, r + 1)
+        return r + 1, p
+
+    num_rounds, extended = jax.lax.while_loop(cond, body, (jnp.asarray(0, jnp.int32), path))
+    was_short = path.lengths < min_len
+    return extended, ExtendInfo(
+        lengths_before=path.lengths,
+        lengths_after=extended.lengths,
+        extended=was_short,
+        fraction_extended=jnp.mean(was_short.astype(jnp.float32)),
+        num_rounds=num_rounds,
+    )
+
+
+def _value_targets_one(rewards: chex.Array, node_values: chex.Array, discounts: chex.Array,
+                       length: chex.Array, td_steps: int) -> chex.Array:
+    """z^k for one path: rewards/discounts ``[L]``, node_values ``[L+1]`` -> ``[L+1]``."""
+    max_len = rewards.shape[0]
+    k = jnp.arange(max_len + 1)
+    n = jnp.clip(jnp.minimum(td_steps, length - k), 0)  # variable look-ahead n_k
+
+    def add_term(i, carry):
+        acc, scale = carry  # scale = prod_{j<i} d^{k+1+j}
+        on = i < n
+        idx = jnp.clip(k + i, 0, max_len - 1)
+        acc = acc + jnp.where(on, scale * rewards[idx], 0.0)
+        return acc, jnp.where(on, scale * discounts[idx], scale)
+
+    zeros = jnp.zeros(max_len + 1, node_values.dtype)
+    acc, scale = jax.lax.fori_loop(0, min(td_steps, max_len), add_term,
+                                   (zeros, jnp.ones_like(zeros)))
+    z = acc + scale * node_values[jnp.clip(k + n, 0, max_len)]
+    return jnp.where(k <= length, z, 0.0)
+
+
+def greedy_value_targets(
+    rewards: chex.Array,
+    node_values: chex.Array,
+    lengths: chex.Array,
+    *,
+    td_steps: int,
+    discount: chex.Numeric | chex.Array = 1.0,
+    alternate_sign: bool = False,
+) -> chex.Array:
+    """n-step value targets along greedy paths, with the paper's shrinking look-ahead (§6.4).
+
+    z^k = sum_{i<n_k} d^i u^{k+1+i} + d^{n_k} v(s^{k+n_k}), n_k = min(td_steps, N - k), for
+    k = 0..L; so z^N = v(s^N), and z^k = 0 for k > N. ``d`` is ``discount`` (gamma), negated
+    when ``alternate_sign`` (two-player games, values from the mover's view, players
+    alternating each move: reward term i keeps its sign for even i, the bootstrap gets
+    (-1)^{n_k}). A per-step ``discount [B, L]`` multiplies along the path instead (e.g.
+    ``path.discounts`` from an mctx model that already returns -1 for two players).
+
+    Args:
+      rewards: ``[B, L]`` u^1..u^L, u^{j} the reward of move j to its mover (a cloned env's
+        rewards, or ``path.rewards``, the model's); entries past N are ignored.
+      node_values: ``[B, L+1]`` v(s^0..s^L), e.g. ``path.node_values``.
+      lengths: ``[B]`` N, e.g. ``path.lengths``.
+      td_steps: the n-step horizon (static).
+      discount: gamma, a scalar, or ``[B, L]`` per-step discounts.
+      alternate_sign: flip the sign every move (two-player zero-sum).
+
+    Returns:
+      ``[B, L+1]`` value targets, 0 past each path's end.
+    """
+    chex.assert_rank([rewards, node_values, lengths], [2, 2, 1])
+    batch, max_len = rewards.shape
+    chex.assert_shape(node_values, (batch, max_len + 1))
+    d = jnp.broadcast_to(jnp.asarray(discount, rewards.dtype), (batch, max_len))
+    if alternate_sign:
+        d = -d
+    return jax.vmap(_value_targets_one, in_axes=(0, 0, 0, 0, None))(
+        rewards, node_values, d, lengths, td_steps)
