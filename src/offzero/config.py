@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 ENVS = ("cartpole", "minigrid", "tictactoe")
 VARIANTS = ("muzero", "m0off", "m0gb", "m0offv", "m0all", "decay", "decay_vp")
-QTRANSFORMS = ("tree_minmax", "parent_siblings")
+QTRANSFORMS = ("parent_siblings", "tree_minmax")
 
 # (alpha, beta, gamma, delta) of SPEC §6.6; the decaying variants start from these weights.
 VARIANT_WEIGHTS = {
@@ -56,7 +56,7 @@ class Config:
     dirichlet_fraction: float = 0.25  # root noise mixing fraction
     pb_c_init: float = 1.25  # pUCT c1
     pb_c_base: float = 19652.0  # pUCT c2
-    qtransform: str = "tree_minmax"  # tree_minmax (muzero-general) | parent_siblings (mctx)
+    qtransform: str = "parent_siblings"  # parent_siblings (mctx default) | tree_minmax (muzero-general)
     temperatures: list[float] | None = None  # visit-count temperatures, switched at...
     temperature_fractions: list[float] | None = None  # ...these fractions of `steps`
     # Network.

@@ -202,7 +202,7 @@ def make_train(cfg: Config) -> Trainer:
         params = optax.apply_updates(ts.params, updates)
         priority = jnp.abs(pred_v - tg.value) ** cfg.per_alpha
         new_buf = replay.update_priorities(buf, g, pos, priority)
-        do = (buf.games_added > 0) & (ts.train_step < cfg.steps)
+        do = replay.can_sample(buf) & (ts.train_step < cfg.steps)
         keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(do, a, b), new, old)
         metrics = dict(metrics, lr=optax.exponential_decay(
             cfg.lr_init, cfg.lr_decay_steps, cfg.lr_decay_rate)(ts.train_step))
