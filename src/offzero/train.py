@@ -24,13 +24,22 @@ import mctx
 import optax
 from flax import struct
 
-from offzero import replay, targets
+from offzero import offpolicy, replay, targets
 from offzero.config import DECAY_BOUNDARIES, Config, base_weights, decays, updates_per_move
 from offzero.envs import make as make_env
 from offzero.envs.opponents import get_opponent
+from offzero.greedy_path import extend_greedy_path, greedy_path
 from offzero.loss import normalise_weights, trajectory_loss, unroll
 from offzero.networks import MuZeroNet
-from offzero.search import make_search, root_value, select_action, visit_policy
+from offzero.search import (
+    QTRANSFORMS,
+    make_recurrent_fn,
+    make_root_fn,
+    make_search,
+    root_value,
+    select_action,
+    visit_policy,
+)
 from offzero.support import support_to_scalar
 
 
@@ -98,6 +107,12 @@ def weights_at(cfg: Config, weights: jax.Array, train_step: jax.Array) -> jax.Ar
     return weights * mult
 
 
+def offpolicy_enabled(cfg: Config) -> bool:
+    """Whether the simulated (greedy-path) targets are needed: gamma or delta can be > 0."""
+    _, _, gamma, delta = base_weights(cfg)
+    return gamma > 0 or delta > 0
+
+
 def make_train(cfg: Config) -> Trainer:
     env = make_env(cfg.env, **({"n": cfg.n} if cfg.env == "minigrid" else {}))
     two_player = env.num_players == 2
@@ -115,6 +130,15 @@ def make_train(cfg: Config) -> Trainer:
     target_kwargs = dict(num_unroll_steps=K, td_steps=cfg.td_steps, discount=cfg.discount,
                          two_player=two_player, num_actions=num_actions)
     opponent = get_opponent(cfg.opponent) if two_player else None
+    # The simulated targets cost a greedy path, extra searches and a second unroll: only built
+    # when some weight on them can be non-zero (vmapped variants pass weights explicitly).
+    uses_offpolicy = offpolicy_enabled(cfg)
+    # Greedy paths are kept up to K + td_steps nodes (variable look-ahead), and at least K.
+    path_len = max(K, min(K + cfg.td_steps, cfg.num_simulations + K))
+    recurrent_fn = make_recurrent_fn(net, cfg.discount, two_player)
+    plain_root_fn = make_root_fn(net)
+    offpolicy_kwargs = dict(num_unroll_steps=K, td_steps=cfg.td_steps, discount=cfg.discount,
+                            two_player=two_player, bootstrap=cfg.offpolicy_bootstrap)
     v_reset = jax.vmap(env.reset)
     v_step = jax.vmap(env.step)
 
@@ -123,8 +147,9 @@ def make_train(cfg: Config) -> Trainer:
         k_net, k_env, key = jax.random.split(key, 3)
         dummy_obs = jnp.zeros((1, *env.observation_shape), jnp.float32)
         params = net.init(k_net, dummy_obs, jnp.zeros((1,), jnp.int32))
+        extras = offpolicy.extras_spec(K, num_actions) if uses_offpolicy else None
         buffer = replay.init(cfg.buffer_size, env.max_episode_steps, env.observation_shape,
-                             num_actions)
+                             num_actions, extras)
         buffer, slots = replay.allocate(buffer, jnp.ones((E,), bool))
         if weights is None:
             weights = jnp.asarray(base_weights(cfg), jnp.float32)
@@ -136,18 +161,40 @@ def make_train(cfg: Config) -> Trainer:
         )
 
     # ---------------------------------------------------------------- self-play
-    def self_play_move(ts: TrainState, key) -> TrainState:
-        k_search, k_act, k_reset = jax.random.split(key, 3)
+    def simulated_targets(params, key, tree, state):
+        """Greedy path of each tree, extended to K at its leaf, replayed on the env at s_t."""
+        k_extend, k_targets = jax.random.split(key)
+        path = greedy_path(tree, path_len)
+        path, info = extend_greedy_path(
+            path, params=params, rng_key=k_extend,
+            root_fn=lambda p, _key, emb: plain_root_fn(p, emb), recurrent_fn=recurrent_fn,
+            min_len=K, num_simulations=cfg.extension_simulations,
+            qtransform=QTRANSFORMS[cfg.qtransform], pb_c_init=cfg.pb_c_init,
+            pb_c_base=cfg.pb_c_base,
+        )
+        sim = jax.vmap(lambda s, p, k: offpolicy.offpolicy_targets(env, s, p, k, **offpolicy_kwargs))(
+            state, path, jax.random.split(k_targets, E))
+        stats = dict(
+            path_len_before=jnp.mean(info.lengths_before.astype(jnp.float32)),
+            path_len_after=jnp.mean(info.lengths_after.astype(jnp.float32)),
+            frac_extended=jnp.mean(info.extended.astype(jnp.float32)),
+        )
+        return offpolicy.as_extras(sim), stats
+
+    def self_play_move(ts: TrainState, key):
+        k_search, k_act, k_reset, k_sim = jax.random.split(key, 4)
         state = ts.env_state
         out = search(ts.params, k_search, state.observation, state.legal_action_mask, True)
         tree = out.search_tree
         visits = tree.children_visits[:, mctx.Tree.ROOT_INDEX]
         action = select_action(k_act, visits, temperature_at(cfg, ts.train_step))
         nxt = v_step(state, action)
+        extras, stats = (simulated_targets(ts.params, k_sim, tree, state) if uses_offpolicy
+                         else (None, {}))
         buf = replay.write_step(
             ts.buffer, ts.slots, state.step_count, jnp.ones((E,), bool), state.observation,
             action, nxt.reward, root_value(tree), visit_policy(tree), state.current_player,
-            state.legal_action_mask,
+            state.legal_action_mask, extras,
         )
         finished = nxt.done
         buf = replay.finish(
@@ -160,10 +207,11 @@ def make_train(cfg: Config) -> Trainer:
             lambda f, s: jnp.where(finished.reshape((E,) + (1,) * (s.ndim - 1)), f, s), fresh, nxt
         )
         buf, new_slots = replay.allocate(buf, finished)
-        return ts.replace(
+        ts = ts.replace(
             buffer=buf, env_state=env_state, slots=jnp.where(finished, new_slots, ts.slots),
             env_steps=ts.env_steps + E,
         )
+        return ts, stats
 
     # ---------------------------------------------------------------- training
     def value_of(params, obs):
@@ -171,20 +219,30 @@ def make_train(cfg: Config) -> Trainer:
         _, value_logits = net.apply(params, s, method=MuZeroNet.predict)
         return support_to_scalar(value_logits, cfg.support_size)
 
-    def loss_fn(params, obs, tg: targets.Targets, is_weight, weights):
+    def loss_fn(params, obs, tg: targets.Targets, sim, is_weight, weights):
         s0 = net.apply(params, obs, method=MuZeroNet.represent)
-        real = trajectory_loss(
-            unroll(net, params, s0, tg.actions), tg.value, tg.reward, tg.policy, tg.grad_scale,
-            support_size=cfg.support_size, value_loss_weight=cfg.value_loss_weight,
-        )
+        losses = dict(support_size=cfg.support_size, value_loss_weight=cfg.value_loss_weight)
+        real = trajectory_loss(unroll(net, params, s0, tg.actions), tg.value, tg.reward,
+                               tg.policy, tg.grad_scale, **losses)
         w = normalise_weights(weights)
         per_sample = w[0] * real.value + w[1] * real.policy
-        loss = jnp.mean(is_weight * per_sample)
         metrics = dict(
-            loss=loss, value_loss=jnp.mean(real.value_ce), reward_loss=jnp.mean(real.reward_ce),
+            value_loss=jnp.mean(real.value_ce), reward_loss=jnp.mean(real.reward_ce),
             policy_loss=jnp.mean(real.policy_ce),
         )
-        return loss, (real.predicted_values, metrics)
+        if sim is not None:  # the greedy-path unroll from the same representation
+            simulated = trajectory_loss(
+                unroll(net, params, s0, sim.actions), sim.value, sim.reward, sim.policy,
+                jnp.full((B,), float(K)), **losses)
+            per_sample = per_sample + w[2] * simulated.value + w[3] * simulated.policy
+            metrics.update(
+                sim_value_loss=jnp.mean(simulated.value_ce),
+                sim_reward_loss=jnp.mean(simulated.reward_ce),
+                sim_policy_loss=jnp.mean(simulated.policy_ce),
+                z0_gap=jnp.mean(jnp.abs(sim.value[:, 0] - tg.value[:, 0])),
+            )
+        loss = jnp.mean(is_weight * per_sample)
+        return loss, (real.predicted_values, dict(metrics, loss=loss))
 
     def train_step(ts: TrainState, key):
         k_sample, k_target = jax.random.split(key)
@@ -196,8 +254,10 @@ def make_train(cfg: Config) -> Trainer:
         v_boot = jax.lax.stop_gradient(value_of(ts.params, obs_b)).reshape(B, K + 1)
         tg = targets.make_targets(buf, g, pos, v_boot, k_target, **target_kwargs)
         weights = weights_at(cfg, ts.weights, ts.train_step)
+        sim = (offpolicy.from_extras(replay.gather_extras(buf, g, pos)) if uses_offpolicy
+               else None)
         grads, (pred_v, metrics) = jax.grad(loss_fn, has_aux=True)(
-            ts.params, buf.obs[g, pos], tg, is_weight, weights)
+            ts.params, buf.obs[g, pos], tg, sim, is_weight, weights)
         updates, opt_state = tx.update(grads, ts.opt_state, ts.params)
         params = optax.apply_updates(ts.params, updates)
         priority = jnp.abs(pred_v - tg.value) ** cfg.per_alpha
@@ -216,19 +276,19 @@ def make_train(cfg: Config) -> Trainer:
 
     def move(ts: TrainState, _):
         key, k_play, k_train = jax.random.split(ts.key, 3)
-        ts = self_play_move(ts.replace(key=key), k_play)
+        ts, play_stats = self_play_move(ts.replace(key=key), k_play)
         ts, (metrics, did) = jax.lax.scan(train_step, ts, jax.random.split(k_train, upm))
         n = jnp.maximum(jnp.sum(did), 1)
         metrics = jax.tree.map(lambda m: jnp.sum(jnp.where(did, m, 0.0)) / n, metrics)
-        return ts, (metrics, jnp.sum(did))
+        return ts, (metrics, play_stats, jnp.sum(did))
 
     moves_per_call = max(1, -(-cfg.eval_every // upm))
 
     def run(ts: TrainState):
-        ts, (metrics, did) = jax.lax.scan(move, ts, None, length=moves_per_call)
+        ts, (metrics, play_stats, did) = jax.lax.scan(move, ts, None, length=moves_per_call)
         n = jnp.maximum(jnp.sum(did), 1)
         metrics = jax.tree.map(lambda m: jnp.sum(m * did) / n, metrics)
-        return ts, metrics
+        return ts, dict(metrics, **jax.tree.map(jnp.mean, play_stats))
 
     # ---------------------------------------------------------------- evaluation
     def evaluate(ts: TrainState, key):

@@ -1,0 +1,122 @@
+"""Off-policy targets from a greedy path replayed on a cloned environment (SPEC §6.3, §6.4).
+
+At real step t the search tree gives a greedy path a^1..a^N (``offzero.greedy_path``). The
+environment *before* the real action a_t is a pure value, so cloning it is free: we replay the
+greedy actions on that copy with ``lax.scan`` and get real rewards u^1..u^N (to the mover). Then,
+for k = 0..K,
+
+    z^k = sum_{i < n_k} d^i u^{k+1+i} + d^{n_k} v(s^{k+n_k}),   n_k = min(td_steps, N' - k),
+
+with d = discount (or -discount for two players, values from the mover's view), v the tree's node
+values (or the network's), and N' = N cut at the step where the clone's episode ended. Past that
+end the targets are absorbing: reward 0, value 0, uniform policy, no bootstrap, random action.
+An illegal greedy move (TicTacToe interior nodes cover all 9 cells) ends the clone's episode by
+the env contract (terminal no-op, reward 0), so it is absorbing too.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from offzero.greedy_path import GreedyPath, greedy_value_targets
+
+
+class OffPolicyTargets(NamedTuple):
+    """Simulated-trajectory targets for one position (leading axes appear when vmapped).
+
+    actions: ``[K+1]`` int32, a^k fed to dynamics step k (entry 0 unused).
+    reward: ``[K+1]`` u^k for k >= 1 (entry 0 unused, 0).
+    value: ``[K+1]`` z^k.
+    policy: ``[K+1, A]`` visit distribution at s^k; uniform at the leaf and past the end.
+    mask: ``[K+1]`` bool, s^k is a real (non-absorbing) node of the path.
+    """
+
+    actions: jax.Array
+    reward: jax.Array
+    value: jax.Array
+    policy: jax.Array
+    mask: jax.Array
+
+
+def clone_rollout(env: Any, state: Any, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Replays ``actions [L]`` on a copy of ``state`` (one env). Returns ``(rewards [L], done [L])``:
+    the reward of each step to its mover and whether the episode had ended after it."""
+
+    def step(s, a):
+        s = env.step(s, a)
+        return s, (s.reward, s.done)
+
+    _, (rewards, done) = jax.lax.scan(step, state, actions)
+    return rewards, done
+
+
+def offpolicy_targets(
+    env: Any,
+    state: Any,
+    path: GreedyPath,
+    key: jax.Array,
+    *,
+    num_unroll_steps: int,
+    td_steps: int,
+    discount: float,
+    two_player: bool,
+    bootstrap: str = "tree",
+) -> OffPolicyTargets:
+    """Targets for one position from its (unbatched) greedy ``path`` and env ``state`` at s_t.
+
+    ``bootstrap``: "tree" uses the search's node values, "network" the network's value at each
+    node (``path.raw_values``).
+    """
+    K = num_unroll_steps
+    L = path.actions.shape[0]
+    num_actions = path.policies.shape[-1]
+    rewards, done = clone_rollout(env, state, path.actions)
+    idx = jnp.arange(L)
+    # Terminal node index d: the first step whose successor is terminal (L+1 if none in path).
+    hit = done & (idx < path.lengths)
+    terminal = jnp.where(jnp.any(hit), jnp.argmax(hit) + 1, L + 1)
+    n_eff = jnp.minimum(path.lengths, terminal)
+    nodes = jnp.arange(L + 1)
+    values = path.node_values if bootstrap == "tree" else path.raw_values
+    values = jnp.where((nodes >= terminal) | (nodes > n_eff), 0.0, values)
+    rewards = jnp.where(idx < n_eff, rewards, 0.0)
+    z = greedy_value_targets(rewards[None], values[None], n_eff[None], td_steps=td_steps,
+                             discount=discount, alternate_sign=two_player)[0]
+    k = jnp.arange(K + 1)
+    real = k <= n_eff
+    live = real & (k < terminal)  # a node with a meaningful visit distribution
+    uniform = jnp.full((K + 1, num_actions), 1.0 / num_actions)
+    policy = jnp.where(live[:, None], path.policies[: K + 1], uniform)
+    random_actions = jax.random.randint(key, (K + 1,), 0, num_actions)
+    greedy = jnp.concatenate([jnp.zeros((1,), jnp.int32), path.actions[:K]])
+    actions = jnp.where((k >= 1) & (k <= n_eff), greedy, random_actions).at[0].set(0)
+    reward = jnp.concatenate([jnp.zeros((1,)), rewards[:K]])
+    return OffPolicyTargets(
+        actions=actions.astype(jnp.int32), reward=reward, value=jnp.where(real, z[: K + 1], 0.0),
+        policy=policy, mask=real,
+    )
+
+
+def extras_spec(num_unroll_steps: int, num_actions: int) -> dict:
+    """Replay-buffer fields that hold :class:`OffPolicyTargets` per stored position."""
+    k1 = num_unroll_steps + 1
+    return {
+        "sim_actions": ((k1,), jnp.int32),
+        "sim_reward": ((k1,), jnp.float32),
+        "sim_value": ((k1,), jnp.float32),
+        "sim_policy": ((k1, num_actions), jnp.float32),
+        "sim_mask": ((k1,), jnp.bool_),
+    }
+
+
+def as_extras(t: OffPolicyTargets) -> dict:
+    return dict(sim_actions=t.actions, sim_reward=t.reward, sim_value=t.value,
+                sim_policy=t.policy, sim_mask=t.mask)
+
+
+def from_extras(ex: dict) -> OffPolicyTargets:
+    return OffPolicyTargets(actions=ex["sim_actions"], reward=ex["sim_reward"],
+                            value=ex["sim_value"], policy=ex["sim_policy"], mask=ex["sim_mask"])
