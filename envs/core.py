@@ -99,26 +99,51 @@ def check_action(env: Env, action: Any) -> jax.Array:
     return jnp.asarray(action, jnp.int32)
 
 
+def check_state(env: Env, state: State) -> None:
+    """Raises ``ValueError`` at trace time if ``state`` is not one unbatched state of ``env``.
+
+    Catches the common mistake of passing a batch of states to an un-vmapped ``step``.
+    """
+    shape = tuple(jnp.shape(state.observation))
+    if shape != tuple(env.observation_shape):
+        raise ValueError(
+            f"{env.name}: state.observation has shape {shape}, expected "
+            f"{tuple(env.observation_shape)} (vmap env.step for batches of states)"
+        )
+    if jnp.shape(state.reward) != ():
+        raise ValueError(f"{env.name}: state.reward must be a scalar, got {jnp.shape(state.reward)}")
+
+
 def finish_step(env: Env, state: State, action: jax.Array, new: State) -> State:
     """Applies the shared step rules around an env's raw transition ``new``.
 
     ``new`` is the env's own successor of ``state`` under ``action`` assuming the action is legal
     and the state not finished. This function makes finished states absorbing, turns illegal
     actions into a detectable terminal no-op, counts steps and sets truncation.
+
+    Outcomes, in priority order:
+      * ``state`` finished: ``state`` unchanged, ``reward = 0``.
+      * ``action`` illegal: ``state`` unchanged except ``reward = 0``, ``terminated = True``,
+        ``illegal_action = True``.
+      * otherwise: ``new`` with ``step_count + 1`` and ``truncated`` set at the step limit.
     """
     in_range = (action >= 0) & (action < env.num_actions)
+    # A gather, not a one-hot compare: it is materialised once per env, whereas XLA would
+    # re-derive a compare chain inside every output fusion (2x slower for TicTacToe under vmap).
     legal = in_range & state.legal_action_mask[jnp.clip(action, 0, env.num_actions - 1)]
+    finished = state.done
+    advance = legal & ~finished
+    made_illegal = ~legal & ~finished
     step_count = state.step_count + 1
     truncated = (step_count >= env.max_episode_steps) & ~new.terminated
     stepped = new.replace(step_count=step_count, truncated=truncated)
-    illegal = state.replace(
-        reward=jnp.zeros_like(state.reward),
-        terminated=jnp.ones_like(state.terminated),
-        illegal_action=jnp.ones_like(state.illegal_action),
+    # One select per leaf (the old state is kept both when finished and when illegal).
+    out = jax.tree.map(lambda a, b: jnp.where(advance, a, b), stepped, state)
+    return out.replace(
+        reward=jnp.where(advance, new.reward, jnp.zeros_like(state.reward)),
+        terminated=jnp.where(advance, new.terminated, state.terminated | made_illegal),
+        illegal_action=state.illegal_action | made_illegal,
     )
-    absorbing = state.replace(reward=jnp.zeros_like(state.reward))
-    out = jax.tree.map(lambda a, b: jnp.where(legal, a, b), stepped, illegal)
-    return jax.tree.map(lambda a, b: jnp.where(state.done, a, b), absorbing, out)
 
 
 class AutoReset:
@@ -128,6 +153,10 @@ class AutoReset:
     finished, it returns ``env.reset(key)`` instead (the action is ignored). The final state of an
     episode is therefore visible to the caller for exactly one step, which is what self-play needs
     to store the last reward.
+
+    ``step_from(state, action, fresh)`` is the same with the new episode's start state given:
+    callers that batch many envs can draw start states less often than every step (resets are
+    the most expensive part of a vmapped Cartpole step), see ``experiments/bench.py``.
     """
 
     def __init__(self, env: Env):
@@ -140,6 +169,8 @@ class AutoReset:
         return self.env.reset(key)
 
     def step(self, state: State, action: jax.Array, key: jax.Array) -> State:
-        fresh = self.env.reset(key)
+        return self.step_from(state, action, self.env.reset(key))
+
+    def step_from(self, state: State, action: jax.Array, fresh: State) -> State:
         nxt = self.env.step(state, action)
         return jax.tree.map(lambda a, b: jnp.where(state.done, a, b), fresh, nxt)
