@@ -267,6 +267,20 @@ def position_weights(buf: ReplayBuffer, eps: float = PRIORITY_EPS) -> jax.Array:
     return jnp.where(valid, buf.priorities + eps, 0.0)
 
 
+def _inverse_cdf(key: chex.PRNGKey, weights: jax.Array, n: int) -> jax.Array:
+    """``n`` i.i.d. indices drawn proportionally to ``weights [1, N]`` (zeros are never drawn)."""
+    cdf = jnp.cumsum(weights[0])
+    u = jax.random.uniform(key, (n, 1)) * cdf[-1]
+    return jnp.minimum(jnp.sum(cdf[None, :] <= u, axis=1), weights.shape[1] - 1)
+
+
+def _inverse_cdf_rows(key: chex.PRNGKey, weights: jax.Array) -> jax.Array:
+    """One index per row of ``weights [B, N]``, drawn proportionally to that row."""
+    cdf = jnp.cumsum(weights, axis=1)
+    u = jax.random.uniform(key, (weights.shape[0], 1)) * cdf[:, -1:]
+    return jnp.minimum(jnp.sum(cdf <= u, axis=1), weights.shape[1] - 1)
+
+
 def sample(
     buf: ReplayBuffer, key: chex.PRNGKey, batch_size: int, eps: float = PRIORITY_EPS
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -284,9 +298,11 @@ def sample(
     weights = position_weights(buf, eps)
     game_w = jnp.max(weights, axis=1)
     key_game, key_pos = jax.random.split(key)
-    game_idx = jax.random.categorical(key_game, jnp.log(game_w), shape=(batch_size,))
+    # Inverse-CDF draws: one uniform per draw. (``jax.random.categorical`` draws a Gumbel per
+    # *category*, i.e. B x G and B x T random numbers, which dominated the train step on CPU.)
+    game_idx = _inverse_cdf(key_game, game_w[None, :], batch_size)
     row = weights[game_idx]
-    pos = jax.random.categorical(key_pos, jnp.log(row), axis=-1)
+    pos = _inverse_cdf_rows(key_pos, row)
     valid = can_sample(buf)
     p_game = game_w[game_idx] / jnp.where(valid, jnp.sum(game_w), 1.0)
     p_pos = jnp.take_along_axis(row, pos[:, None], axis=1)[:, 0]
@@ -303,7 +319,11 @@ def sample(
 
 
 def update_priorities(
-    buf: ReplayBuffer, game_idx: jax.Array, pos: jax.Array, new_priority: jax.Array
+    buf: ReplayBuffer,
+    game_idx: jax.Array,
+    pos: jax.Array,
+    new_priority: jax.Array,
+    active: jax.Array | bool = True,
 ) -> ReplayBuffer:
     """Overwrite positions ``pos .. pos+K`` of each sample with ``new_priority``, clipped at its end.
 
@@ -313,12 +333,13 @@ def update_priorities(
         muzero-general's trainer does). Entries at ``pos + k >= lengths[g]`` are dropped, so a slot
         re-allocated since sampling (length 0) is left alone. Where two samples write the same
         position, which one wins is unspecified. The game priority is the max, recomputed at
-        sampling time.
+        sampling time. ``active`` ([] bool): when False nothing is written (cheaper than a select
+        over the whole priority table inside a compiled loop).
     """
     batch, k1 = new_priority.shape
     chex.assert_shape([game_idx, pos], (batch,))
     j = pos[:, None] + jnp.arange(k1)[None, :]
-    inside = j < buf.lengths[game_idx][:, None]
+    inside = (j < buf.lengths[game_idx][:, None]) & active
     g = jnp.where(inside, game_idx[:, None], buf.capacity)
     priorities = buf.priorities.at[g, j].set(new_priority.astype(jnp.float32), mode="drop")
     return buf.replace(priorities=priorities)

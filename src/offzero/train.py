@@ -64,6 +64,8 @@ class Trainer(NamedTuple):
     run: Callable  # (TrainState) -> (TrainState, metrics of the call)
     evaluate: Callable  # (TrainState, key) -> dict of test-game results
     train: Callable  # (key) -> (TrainState, metrics per host call)
+    train_step: Callable  # (TrainState, key) -> (TrainState, (metrics, did_update))
+    self_play_move: Callable  # (TrainState, key) -> (TrainState, path statistics)
     moves_per_call: int
     num_calls: int
 
@@ -261,7 +263,6 @@ def make_train(cfg: Config) -> Trainer:
         updates, opt_state = tx.update(grads, ts.opt_state, ts.params)
         params = optax.apply_updates(ts.params, updates)
         priority = jnp.abs(pred_v - tg.value) ** cfg.per_alpha
-        new_buf = replay.update_priorities(buf, g, pos, priority)
         do = replay.can_sample(buf) & (ts.train_step < cfg.steps)
         keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(do, a, b), new, old)
         metrics = dict(metrics, lr=optax.exponential_decay(
@@ -269,7 +270,7 @@ def make_train(cfg: Config) -> Trainer:
         metrics.update({f"w_{n}": w for n, w in zip("abgd", normalise_weights(weights), strict=True)})
         ts = ts.replace(
             params=keep(params, ts.params), opt_state=keep(opt_state, ts.opt_state),
-            buffer=buf.replace(priorities=jnp.where(do, new_buf.priorities, buf.priorities)),
+            buffer=replay.update_priorities(buf, g, pos, priority, active=do),
             train_step=ts.train_step + do.astype(jnp.int32),
         )
         return ts, (metrics, do)
@@ -343,4 +344,5 @@ def make_train(cfg: Config) -> Trainer:
         eval_keys = jax.random.split(jax.random.fold_in(key, 1), num_calls)
         return jax.lax.scan(call, ts, eval_keys)
 
-    return Trainer(cfg, env, net, init, run, evaluate, train, moves_per_call, num_calls)
+    return Trainer(cfg, env, net, init, run, evaluate, train, train_step, self_play_move,
+                   moves_per_call, num_calls)
