@@ -7,7 +7,7 @@ import pytest
 
 from offzero.config import Config, resolve
 from offzero.envs import make as make_env
-from offzero.train import make_train, weights_at
+from offzero.train import decay_mask, make_train, weights_at
 
 TINY = dict(env="minigrid", n=3, steps=40, eval_every=20, eval_episodes=4, num_envs=2,
             buffer_size=40, batch_size=8)
@@ -51,14 +51,18 @@ def test_same_seed_same_numbers(tiny):
 def test_decay_schedule_inside_jit():
     cfg = resolve(Config(env="minigrid", n=3, variant="decay"))
     w0 = jnp.array([1.0, 1.0, 1.0, 0.0])
-    at = jax.jit(lambda s: weights_at(cfg, w0, s))
+    np.testing.assert_array_equal(decay_mask(cfg), [0, 0, 1, 0])
+    at = jax.jit(lambda s: weights_at(cfg, w0, decay_mask(cfg), s))
     np.testing.assert_allclose(at(0), [1, 1, 1, 0])
     np.testing.assert_allclose(at(4999), [1, 1, 1, 0])
     np.testing.assert_allclose(at(5000), [1, 1, 0.5, 0])
     np.testing.assert_allclose(at(10000), [1, 1, 0, 0])
     vp = resolve(Config(env="cartpole", variant="decay_vp"))
-    np.testing.assert_allclose(weights_at(vp, jnp.ones(4), 7000), [1, 1, 0.5, 0.5])
-    np.testing.assert_allclose(weights_at(vp, jnp.ones(4), 12500), [1, 1, 0, 0])
+    np.testing.assert_array_equal(decay_mask(vp), [0, 0, 1, 1])
+    np.testing.assert_allclose(weights_at(vp, jnp.ones(4), decay_mask(vp), 7000), [1, 1, 0.5, 0.5])
+    np.testing.assert_allclose(weights_at(vp, jnp.ones(4), decay_mask(vp), 12500), [1, 1, 0, 0])
+    # a non-decaying variant in the same program: the mask is data, not code
+    np.testing.assert_allclose(weights_at(vp, jnp.ones(4), jnp.zeros(4), 12500), [1, 1, 1, 1])
 
 
 def _random_policy_return(n, episodes=2000):

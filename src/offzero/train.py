@@ -54,13 +54,14 @@ class TrainState:
     train_step: jax.Array  # [] completed updates
     env_steps: jax.Array  # [] environment steps taken
     weights: jax.Array  # [4] starting (alpha, beta, gamma, delta)
+    decay: jax.Array  # [4] 1.0 where that weight follows the game's decay schedule, else 0.0
 
 
 class Trainer(NamedTuple):
     config: Config
     env: Any
     net: MuZeroNet
-    init: Callable  # (key, weights [4] | None) -> TrainState
+    init: Callable  # (key, weights [4] | None, decay [4] | None) -> TrainState
     run: Callable  # (TrainState) -> (TrainState, metrics of the call)
     evaluate: Callable  # (TrainState, key) -> dict of test-game results
     train: Callable  # (key) -> (TrainState, metrics per host call)
@@ -100,13 +101,19 @@ def temperature_at(cfg: Config, train_step: jax.Array) -> jax.Array:
     return temps[jnp.sum(train_step >= bounds)]
 
 
-def weights_at(cfg: Config, weights: jax.Array, train_step: jax.Array) -> jax.Array:
-    """(alpha, beta, gamma, delta) at ``train_step``: gamma/delta decay per SPEC §6.7."""
+def decay_mask(cfg: Config) -> jax.Array:
+    """``[4]`` 1.0 for the weights that the variant decays (gamma; delta too for decay_vp)."""
+    decay_gamma, decay_delta = decays(cfg)
+    return jnp.asarray([0.0, 0.0, float(decay_gamma), float(decay_delta)], jnp.float32)
+
+
+def weights_at(cfg: Config, weights: jax.Array, decay: jax.Array, train_step: jax.Array):
+    """(alpha, beta, gamma, delta) at ``train_step``: the entries with ``decay`` = 1 follow the
+    game's piecewise-constant schedule x1, x0.5, x0 (SPEC §6.7), an optax schedule inside jit.
+    Both arrays are traced, so variants (decaying or not) can share one vmapped program."""
     b1, b2 = DECAY_BOUNDARIES[cfg.env]
     factor = optax.piecewise_constant_schedule(1.0, {b1: 0.5, b2: 0.0})(train_step)
-    decay_gamma, decay_delta = decays(cfg)
-    mult = jnp.asarray([1.0, 1.0, factor if decay_gamma else 1.0, factor if decay_delta else 1.0])
-    return weights * mult
+    return weights * jnp.where(decay > 0, factor, 1.0)
 
 
 def offpolicy_enabled(cfg: Config) -> bool:
@@ -145,7 +152,7 @@ def make_train(cfg: Config) -> Trainer:
     v_step = jax.vmap(env.step)
 
     # ---------------------------------------------------------------- init
-    def init(key, weights=None):
+    def init(key, weights=None, decay=None):
         k_net, k_env, key = jax.random.split(key, 3)
         dummy_obs = jnp.zeros((1, *env.observation_shape), jnp.float32)
         params = net.init(k_net, dummy_obs, jnp.zeros((1,), jnp.int32))
@@ -155,11 +162,13 @@ def make_train(cfg: Config) -> Trainer:
         buffer, slots = replay.allocate(buffer, jnp.ones((E,), bool))
         if weights is None:
             weights = jnp.asarray(base_weights(cfg), jnp.float32)
+        if decay is None:
+            decay = decay_mask(cfg)
         return TrainState(
             params=params, opt_state=tx.init(params), buffer=buffer,
             env_state=v_reset(jax.random.split(k_env, E)), slots=slots, key=key,
             train_step=jnp.zeros((), jnp.int32), env_steps=jnp.zeros((), jnp.int32),
-            weights=jnp.asarray(weights, jnp.float32),
+            weights=jnp.asarray(weights, jnp.float32), decay=jnp.asarray(decay, jnp.float32),
         )
 
     # ---------------------------------------------------------------- self-play
@@ -255,7 +264,7 @@ def make_train(cfg: Config) -> Trainer:
         obs_b = buf.obs[g[:, None], bpos].reshape((B * (K + 1), *env.observation_shape))
         v_boot = jax.lax.stop_gradient(value_of(ts.params, obs_b)).reshape(B, K + 1)
         tg = targets.make_targets(buf, g, pos, v_boot, k_target, **target_kwargs)
-        weights = weights_at(cfg, ts.weights, ts.train_step)
+        weights = weights_at(cfg, ts.weights, ts.decay, ts.train_step)
         sim = (offpolicy.from_extras(replay.gather_extras(buf, g, pos)) if uses_offpolicy
                else None)
         grads, (pred_v, metrics) = jax.grad(loss_fn, has_aux=True)(
@@ -333,8 +342,8 @@ def make_train(cfg: Config) -> Trainer:
     # Training waits for the first finished game, so allow for one longest game of warm-up.
     num_calls = -(-cfg.steps // (moves_per_call * upm)) + -(-env.max_episode_steps // moves_per_call)
 
-    def train(key, weights=None):
-        ts = init(key, weights)
+    def train(key, weights=None, decay=None):
+        ts = init(key, weights, decay)
 
         def call(ts, eval_key):
             ts, metrics = run(ts)
