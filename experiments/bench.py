@@ -1,6 +1,7 @@
-"""Benchmarks. ``python experiments/bench.py envs [--quick] [--out bench.json]``.
+"""Benchmarks. ``python experiments/bench.py {envs,search,train,all} [--quick] [--out bench.json]``.
 
-Subcommands (one function each, registered in ``SUBCOMMANDS``; add ``search``/``train`` there):
+Subcommands (one function each, registered in ``SUBCOMMANDS``; each merges its own key into the
+JSON file, other keys are kept; ``all`` runs envs, search, train in that order):
 
 * ``envs``: env steps per second of the JAX envs under ``jit(vmap(...))`` + ``lax.scan`` with
   ``AutoReset`` (so envs keep running), and of gymnasium's numpy-vectorised CartPole-v1
@@ -26,6 +27,26 @@ envs, which XLA's CPU loops handle better for Cartpole (not for the other two).
 
 Times are medians over ``--reps`` repetitions after a warm-up run; compile time
 (``.lower().compile()``) is reported apart and excluded.
+
+* ``search``: root searches per second of the compiled search (``jit`` of ``make_search(...)``,
+  root noise on, the whole ``PolicyOutput`` incl. the tree returned) with the Cartpole preset's
+  network (freshly initialised weights) at 5, 25 and 50 simulations over ``B`` roots (Cartpole
+  start states). One repetition = ``--calls`` back-to-back calls with fresh keys; searches/s =
+  ``B * calls / time``, median over ``--reps`` repetitions after one warm-up call.
+
+* ``train``: the vmapped training loop, ``jit(vmap(trainer.run), donate_argnums=0)``, per game
+  preset (cartpole, minigrid n=6, tictactoe) and variant (muzero: on-policy targets only;
+  m0offv: plus the off-policy greedy-path value targets, which cost a greedy path, extension
+  searches, a cloned-env replay per move and a second unroll per train step), at several seed
+  counts. ``steps`` is 10**6 so training never stops; ``eval_every`` sets the train steps per
+  call (``moves_per_call * train_ratio * num_envs``). Warm-up calls run until every seed has
+  trained (the buffer holds a finished game), then ``--calls`` timed calls; train and env steps
+  are the counters' increments (``TrainState.train_step`` / ``env_steps``), so steps skipped
+  while waiting for games are never counted. Per seed: train steps/s; aggregate: seeds x that;
+  wall time per 1k train steps = time for every seed to advance 1000 train steps. Peak RSS is
+  the process's ``ru_maxrss`` after each game (cumulative over everything run before).
+  ``vs_muzero_general`` compares the aggregate train steps/s (10 seeds) to muzero-general's
+  measured figures on this machine (``MUZERO_GENERAL_TRAIN_STEPS_PER_S``).
 """
 
 from __future__ import annotations
@@ -35,6 +56,7 @@ import functools
 import json
 import os
 import platform
+import resource
 import statistics
 import sys
 import time
@@ -45,9 +67,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from offzero.config import Config, resolve
 from offzero.envs import AutoReset, expert, make
+from offzero.experiment import seed_keys
+from offzero.search import make_search
+from offzero.train import make_network, make_train
 
 REFRESH_EVERY = 8  # steps per block sharing one draw of start states ("pool" resets)
+
+# muzero-general's train steps/s measured on this machine (1 seed). It was measured on MiniGrid
+# 3x3 only; that figure is used for the MiniGrid n=6 preset as well.
+MUZERO_GENERAL_TRAIN_STEPS_PER_S = {"cartpole": 6.2, "minigrid": 17.8, "tictactoe": 17.7}
+MUZERO_GENERAL_NOTE = ("muzero-general train steps/s on this machine: Cartpole 6.2, MiniGrid 3x3 "
+                       "17.8 (used for MiniGrid n=6 too), TicTacToe 17.7")
 
 
 def _pick_legal(mask: jax.Array, u16: jax.Array, axis: int) -> jax.Array:
@@ -197,7 +229,13 @@ def bench_gymnasium(num_envs: int, num_steps: int, reps: int) -> dict[str, Any]:
 def _machine() -> dict[str, Any]:
     return {"jax": jax.__version__, "device": str(jax.devices()[0].device_kind),
             "backend": jax.default_backend(), "cpu_count": os.cpu_count(),
-            "platform": platform.platform(), "python": sys.version.split()[0]}
+            "platform": platform.platform(), "python": sys.version.split()[0],
+            "loadavg_1_5_15": list(os.getloadavg())}
+
+
+def _peak_rss_mb() -> float:
+    """Peak resident set size of this process so far (``ru_maxrss`` is KiB on Linux), MB."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def _table(rows: list[dict[str, Any]]) -> str:
@@ -255,20 +293,243 @@ def cmd_envs(args: argparse.Namespace) -> None:
     print(f"wrote {args.out} (key 'envs')")
 
 
+# ---------------------------------------------------------------------------- search
+def bench_search(num_simulations: int, batch: int, reps: int, calls: int) -> dict[str, Any]:
+    """Median root searches/s of the compiled search, Cartpole preset network, ``batch`` roots."""
+    cfg = resolve(Config(env="cartpole"))
+    env = make("cartpole")
+    net = make_network(cfg, env.num_actions)
+    search = make_search(
+        net, num_simulations=num_simulations, discount=cfg.discount, two_player=False,
+        dirichlet_alpha=cfg.dirichlet_alpha, dirichlet_fraction=cfg.dirichlet_fraction,
+        pb_c_init=cfg.pb_c_init, pb_c_base=cfg.pb_c_base, qtransform=cfg.qtransform)
+    k_net, k_env, k_search = jax.random.split(jax.random.PRNGKey(0), 3)
+    params = net.init(k_net, jnp.zeros((1, *env.observation_shape), jnp.float32),
+                      jnp.zeros((1,), jnp.int32))
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(k_env, batch))
+    obs, legal = states.observation, states.legal_action_mask
+    fn = jax.jit(lambda p, k, o, m: search(p, k, o, m, True))
+    keys = jax.random.split(k_search, reps * calls + 1)
+    t0 = time.perf_counter()
+    compiled = fn.lower(params, keys[0], obs, legal).compile()
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(compiled(params, keys[0], obs, legal))  # warm-up
+    times = []
+    for r in range(reps):
+        t0 = time.perf_counter()
+        for c in range(calls):
+            out = compiled(params, keys[1 + r * calls + c], obs, legal)
+        jax.block_until_ready(out)
+        times.append(time.perf_counter() - t0)
+    median = statistics.median(times)
+    return {"num_simulations": num_simulations, "batch": batch, "reps": reps, "calls": calls,
+            "compile_s": compile_s, "median_rep_s": median, "ms_per_call": 1e3 * median / calls,
+            "searches_per_s": batch * calls / median,
+            "simulations_per_s": batch * calls * num_simulations / median}
+
+
+def _search_table(rows: list[dict[str, Any]]) -> str:
+    head = (f"{'sims':>5} {'B':>5} {'searches/s':>12} {'sims/s':>12} {'ms/call':>9} "
+            f"{'compile s':>9}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r['num_simulations']:>5} {r['batch']:>5} {r['searches_per_s']:>12,.0f} "
+                     f"{r['simulations_per_s']:>12,.0f} {r['ms_per_call']:>9.2f} "
+                     f"{r['compile_s']:>9.2f}")
+    return "\n".join(lines if rows else lines[:1])
+
+
+def cmd_search(args: argparse.Namespace) -> None:
+    sizes = _int_list(args.sizes) if args.sizes else ([1, 20] if args.quick else [1, 20, 256])
+    sims = _int_list(args.sims)
+    reps = args.reps or (3 if args.quick else 5)
+    calls = args.calls or (5 if args.quick else 10)
+    machine = _machine()
+    rows = []
+    print(_search_table([]).splitlines()[0])
+    for n_sim in sims:
+        for b in sizes:
+            rows.append(bench_search(n_sim, b, reps, calls))
+            print(_search_table(rows[-1:]).splitlines()[-1], flush=True)
+    print()
+    print(_search_table(rows))
+    _merge_json(args.out, "search", {
+        "command": " ".join(["python"] + sys.argv), "machine": machine,
+        "loadavg_end_1_5_15": list(os.getloadavg()),
+        "what": "jit(make_search(...)) with the Cartpole preset network (untrained weights), root "
+                "noise on, full PolicyOutput returned; searches/s = roots searched per second",
+        "results": rows,
+    })
+    print(f"wrote {args.out} (key 'search')")
+
+
+# ---------------------------------------------------------------------------- train
+def bench_train(game: str, variant: str, seeds: int, eval_every: int, calls: int,
+                max_warmup_calls: int = 50) -> dict[str, Any]:
+    """Compile time and steady-state speed of ``jit(vmap(trainer.run))`` for one setting."""
+    cfg = resolve(Config(env=game, variant=variant, seeds=seeds, steps=10**6,
+                         eval_every=eval_every, **({"n": 6} if game == "minigrid" else {})))
+    trainer = make_train(cfg)
+    state = jax.jit(jax.vmap(trainer.init))(seed_keys(cfg))
+    t0 = time.perf_counter()
+    run = jax.jit(jax.vmap(trainer.run), donate_argnums=0).lower(state).compile()
+    compile_s = time.perf_counter() - t0
+    warmup = 0
+    while warmup < max_warmup_calls:  # until every seed trains (its buffer holds a game)
+        state, _ = jax.block_until_ready(run(state))
+        warmup += 1
+        if int(jnp.min(state.train_step)) > 0:
+            break
+    times, train_steps, env_steps = [], [], []
+    for _ in range(calls):
+        ts0, es0 = np.asarray(state.train_step), np.asarray(state.env_steps)
+        t0 = time.perf_counter()
+        state, _ = jax.block_until_ready(run(state))
+        times.append(time.perf_counter() - t0)
+        train_steps.append(float(np.mean(np.asarray(state.train_step) - ts0)))  # per seed
+        env_steps.append(float(np.sum(np.asarray(state.env_steps) - es0)))  # all seeds
+    per_seed = statistics.median(t / w for t, w in zip(train_steps, times, strict=True))
+    upm = round(cfg.train_ratio * cfg.num_envs)
+    return {
+        "game": game if game != "minigrid" else f"minigrid{cfg.n}", "env": game, "variant": variant,
+        "seeds": seeds, "eval_every": eval_every, "moves_per_call": trainer.moves_per_call,
+        "train_steps_per_call": trainer.moves_per_call * upm, "num_envs": cfg.num_envs,
+        "num_simulations": cfg.num_simulations, "batch_size": cfg.batch_size,
+        "warmup_calls": warmup, "calls": calls, "compile_s": compile_s,
+        "median_call_s": statistics.median(times),
+        "train_steps_per_s_per_seed": per_seed,
+        "train_steps_per_s_aggregate": seeds * per_seed,
+        "env_steps_per_s_aggregate": statistics.median(
+            e / w for e, w in zip(env_steps, times, strict=True)),
+        "env_steps_per_s_per_seed": statistics.median(
+            e / w for e, w in zip(env_steps, times, strict=True)) / seeds,
+        "wall_s_per_1k_train_steps": 1000.0 / per_seed,
+        "vs_muzero_general": seeds * per_seed / MUZERO_GENERAL_TRAIN_STEPS_PER_S[game],
+    }
+
+
+def _train_table(rows: list[dict[str, Any]]) -> str:
+    head = (f"{'game':<10} {'variant':<7} {'seeds':>5} {'steps/s/seed':>12} {'steps/s agg':>11} "
+            f"{'env st/s agg':>12} {'s/1k steps':>10} {'vs mzg':>7} {'compile s':>9}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['game']:<10} {r['variant']:<7} {r['seeds']:>5} "
+            f"{r['train_steps_per_s_per_seed']:>12.1f} {r['train_steps_per_s_aggregate']:>11.1f} "
+            f"{r['env_steps_per_s_aggregate']:>12.1f} {r['wall_s_per_1k_train_steps']:>10.2f} "
+            f"{r['vs_muzero_general']:>6.2f}x {r['compile_s']:>9.1f}")
+    return "\n".join(lines if rows else lines[:1])
+
+
+def cmd_train(args: argparse.Namespace) -> None:
+    games = args.games.split(",") if args.games else (
+        ["cartpole"] if args.quick else ["cartpole", "minigrid", "tictactoe"])
+    variants = args.variants.split(",")
+    seeds_list = _int_list(args.seeds) if args.seeds else ([1, 4] if args.quick else [1, 10])
+    eval_every = args.eval_every or (60 if args.quick else 300)
+    calls = args.calls or (3 if args.quick else 5)
+    for g in games:
+        if g not in MUZERO_GENERAL_TRAIN_STEPS_PER_S:
+            raise SystemExit(f"unknown game {g!r}; allowed: cartpole, minigrid, tictactoe")
+    machine = _machine()
+    rows, rss, summary = [], {}, {}
+    print(_train_table([]).splitlines()[0])
+    for game in games:
+        for variant in variants:
+            for seeds in seeds_list:
+                rows.append(bench_train(game, variant, seeds, eval_every, calls))
+                print(_train_table(rows[-1:]).splitlines()[-1], flush=True)
+            by_seeds = {r["seeds"]: r for r in rows
+                        if r["env"] == game and r["variant"] == variant}
+            one, ten = by_seeds.get(1), by_seeds.get(10)
+            summary[f"{rows[-1]['game']} {variant}"] = {
+                "vs_muzero_general": ten["vs_muzero_general"] if ten else None,
+                "seeds_cost_ratio": (ten["wall_s_per_1k_train_steps"]
+                                     / one["wall_s_per_1k_train_steps"]) if one and ten else None,
+                # the same ratio for every measured seed count (s/1k steps at S / at 1 seed)
+                "seeds_cost_ratio_by_seeds": {
+                    s: r["wall_s_per_1k_train_steps"] / one["wall_s_per_1k_train_steps"]
+                    for s, r in sorted(by_seeds.items())} if one else None,
+            }
+        rss[game] = _peak_rss_mb()
+        print(f"peak RSS after {game}: {rss[game]:,.0f} MB (cumulative peak of the process)",
+              flush=True)
+    print()
+    print(_train_table(rows))
+    print()
+    for k, v in summary.items():
+        vs = "n/a (no 10-seed run)" if v["vs_muzero_general"] is None else f"{v['vs_muzero_general']:.2f}x"
+        cost = ("n/a (needs seeds 1 and 10)" if v["seeds_cost_ratio"] is None
+                else f"{v['seeds_cost_ratio']:.2f}")
+        by = v["seeds_cost_ratio_by_seeds"]
+        every = "" if not by else " [" + ", ".join(f"{s}: {c:.2f}" for s, c in by.items()) + "]"
+        print(f"{k}: vs muzero-general (10 seeds, aggregate) {vs}; "
+              f"seeds_cost_ratio (s/1k steps, 10 vs 1 seed) {cost}{every}")
+    print(MUZERO_GENERAL_NOTE)
+    _merge_json(args.out, "train", {
+        "command": " ".join(["python"] + sys.argv), "machine": machine,
+        "loadavg_end_1_5_15": list(os.getloadavg()),
+        "what": "jit(vmap(trainer.run), donate_argnums=0); steps=10**6; train/env steps are "
+                "counter increments over timed calls after warm-up; aggregate = all seeds",
+        "muzero_general_train_steps_per_s": MUZERO_GENERAL_TRAIN_STEPS_PER_S,
+        "muzero_general_note": MUZERO_GENERAL_NOTE,
+        "peak_rss_mb_after_game": rss, "results": rows, "summary": summary,
+    })
+    print(f"wrote {args.out} (key 'train')")
+
+
+def _int_list(text: str) -> list[int]:
+    return [int(x) for x in text.split(",") if x.strip()]
+
+
+def cmd_all(args: argparse.Namespace) -> None:
+    common = (["--quick"] if args.quick else []) + ["--out", args.out]
+    for name in ("envs", "search", "train"):
+        print(f"\n===== {name} =====", flush=True)
+        sub_args = _parser().parse_args([name] + common)
+        SUBCOMMANDS[name][0](sub_args)
+
+
 SUBCOMMANDS: dict[str, tuple[Callable[[argparse.Namespace], None], str]] = {
     "envs": (cmd_envs, "env steps/s: JAX envs vs gymnasium's vectorised CartPole"),
+    "search": (cmd_search, "searches/s of the compiled search at 5/25/50 simulations"),
+    "train": (cmd_train, "train/env steps/s of the vmapped training loop per game and variant"),
+    "all": (cmd_all, "envs, search, train in order"),
 }
 
 
-def main(argv: list[str] | None = None) -> None:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     envs = sub.add_parser("envs", help=SUBCOMMANDS["envs"][1])
     envs.add_argument("--quick", action="store_true", help="sizes 1, 64, 1024; 100 steps")
     envs.add_argument("--steps", type=int, default=None, help="scan steps per repetition")
     envs.add_argument("--reps", type=int, default=3, help="timed repetitions (median)")
-    envs.add_argument("--out", default="bench.json", help="JSON file, merged under 'envs'")
-    args = parser.parse_args(argv)
+    search = sub.add_parser("search", help=SUBCOMMANDS["search"][1])
+    search.add_argument("--quick", action="store_true", help="B in 1,20; 5 calls per repetition")
+    search.add_argument("--sizes", default=None, help="roots per call B, comma list (1,20,256)")
+    search.add_argument("--sims", default="5,25,50", help="simulations, comma list")
+    search.add_argument("--reps", type=int, default=None, help="timed repetitions (median; 5, quick 3)")
+    search.add_argument("--calls", type=int, default=None, help="calls per repetition (10, quick 5)")
+    train = sub.add_parser("train", help=SUBCOMMANDS["train"][1])
+    train.add_argument("--quick", action="store_true",
+                       help="cartpole only, seeds 1,4, 60 train steps per call, 3 timed calls")
+    train.add_argument("--seeds", default=None, help="seed counts, comma list (1,10)")
+    train.add_argument("--games", default=None, help="comma list of cartpole,minigrid,tictactoe")
+    train.add_argument("--variants", default="muzero,m0offv", help="comma list of variants")
+    train.add_argument("--eval-every", type=int, default=None,
+                       help="train steps per call (300)")
+    train.add_argument("--calls", type=int, default=None, help="timed calls (median; 5)")
+    every = sub.add_parser("all", help=SUBCOMMANDS["all"][1])
+    every.add_argument("--quick", action="store_true", help="--quick for every section")
+    for p in (envs, search, train, every):
+        p.add_argument("--out", default="bench.json",
+                       help="JSON file; the section's key is replaced, other keys kept")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = _parser().parse_args(argv)
     SUBCOMMANDS[args.command][0](args)
 
 
