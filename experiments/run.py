@@ -13,10 +13,11 @@ import sys
 import time
 from pathlib import Path
 
-RUNNER_KEYS = {"out": "", "print_config": False}
+RUNNER_KEYS = {"out": "", "print_config": False, "resume": False}
 RUNNER_HELP = {
     "out": "run directory (default runs/<env>-<n>-<variant>-<timestamp>); never overwritten",
     "print_config": "print the resolved config as JSON and exit",
+    "resume": "continue the run in out= from its newest checkpoint (same config)",
 }
 
 
@@ -59,12 +60,20 @@ def main(argv: list[str]) -> int:
         return 0
     name = f"{cfg.env}-{cfg.n if cfg.env == 'minigrid' else 0}-{cfg.variant}"
     out = Path(extras["out"] or f"runs/{name}-{time.strftime('%Y%m%d-%H%M%S')}")
-    if out.exists():
-        print(f"error: out={out} already exists; choose another out= (nothing was written)",
-              file=sys.stderr)
+    if extras["resume"] and not extras["out"]:
+        print("error: resume=true needs out=<run directory>", file=sys.stderr)
         return 2
+    if extras["resume"] and not (out / "config.json").exists():
+        print(f"error: resume=true but {out} holds no run (no config.json)", file=sys.stderr)
+        return 2
+    if out.exists() and not extras["resume"]:
+        print(f"error: out={out} already exists; choose another out= or add resume=true "
+              "(nothing was written)", file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
 
-    from offzero.experiment import eta_seconds, run_experiment
+    from offzero.checkpoint import CheckpointError
+    from offzero.experiment import RunError, eta_seconds, run_experiment
 
     use_bar = sys.stderr.isatty()
     bar = None
@@ -86,7 +95,20 @@ def main(argv: list[str]) -> int:
                   f"eval_return={p['eval_return']:.2f} steps/s={rate:.1f} eta={eta:.0f}s",
                   flush=True)
 
-    summary = run_experiment(cfg, out, progress)
+    try:
+        summary = run_experiment(cfg, out, progress, resume=extras["resume"])
+    except KeyboardInterrupt:
+        if bar is not None:
+            bar.close()
+        print(f"interrupted: checkpoint saved in {out / 'checkpoints'}; continue with "
+              f"python experiments/run.py {' '.join(argv)} out={out} resume=true", file=sys.stderr)
+        return 130
+    except CheckpointError as err:
+        print(f"error: {err} (files left as they were)", file=sys.stderr)
+        return 2
+    except RunError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
     if bar is not None:
         bar.close()
     fr = summary["final_return"]

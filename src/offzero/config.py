@@ -86,6 +86,7 @@ class Config:
     eval_episodes: int | None = None  # test games per seed and evaluation
     eval_noise: bool = True  # root noise in test games, as muzero-general does
     opponent: str = "expert"  # TicTacToe test opponent: expert | random | minimax
+    checkpoint_every: int = 5000  # train steps between checkpoints (and one at the end)
 
     # Filled by resolve(): not user keys.
     _resolved: bool = field(default=False, repr=False)
@@ -173,7 +174,7 @@ def _validate(c: Config) -> None:
         _check(w is None or w >= 0, f"{key}={w} is out of range; allowed: a number >= 0")
     for key in ("seeds", "steps", "num_envs", "num_simulations", "encoding_size", "support_size",
                 "batch_size", "buffer_size", "num_unroll_steps", "td_steps", "eval_every",
-                "eval_episodes", "lr_decay_steps", "extension_simulations"):
+                "eval_episodes", "lr_decay_steps", "extension_simulations", "checkpoint_every"):
         _check(getattr(c, key) >= 1, f"{key}={getattr(c, key)} is out of range; allowed: >= 1")
     _check(c.seed >= 0, f"seed={c.seed} is out of range; allowed: >= 0")
     for key in ("lr_init", "train_ratio", "lr_decay_rate", "value_loss_weight"):

@@ -18,7 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from offzero.config import Config
+from offzero.checkpoint import Checkpoints
+from offzero.config import Config, updates_per_move
 from offzero.overrides import config_to_dict
 from offzero.train import make_train
 
@@ -29,50 +30,83 @@ def seed_keys(cfg: Config) -> jax.Array:
     return jnp.stack([jax.random.PRNGKey(cfg.seed + i) for i in range(cfg.seeds)])
 
 
+class RunError(RuntimeError):
+    """A run cannot go on (non-finite numbers, a bad checkpoint, a config mismatch)."""
+
+
 def run_experiment(
     cfg: Config,
     out_dir: Path,
     progress: Callable[[dict], None] | None = None,
+    resume: bool = False,
 ) -> dict:
     """Trains ``cfg.seeds`` seeds in one vmapped program, writing into ``out_dir``.
 
-    Writes ``config.json`` first, appends to ``metrics.csv`` at every evaluation point and writes
-    ``summary.json`` at the end. Returns the summary.
+    Writes ``config.json`` first, appends to ``metrics.csv`` at every evaluation point, saves a
+    checkpoint every ``checkpoint_every`` train steps, on Ctrl-C and at the end, and writes
+    ``summary.json`` at the end. ``resume=True`` continues from the newest checkpoint of
+    ``out_dir`` and reproduces the numbers of an uninterrupted run. Returns the summary.
     """
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2))
     start = time.perf_counter()
     trainer = make_train(cfg)
     keys = seed_keys(cfg)
     state = jax.jit(jax.vmap(trainer.init))(keys)
-    run = jax.jit(jax.vmap(trainer.run), donate_argnums=0).lower(state).compile()
+    checkpoints = Checkpoints(out_dir)
+    call, rows = 0, []
+    if resume:
+        _check_same_config(cfg, out_dir)
+        call, state = checkpoints.restore(state)
+        rows = [r for r in _read_rows(out_dir / "metrics.csv") if int(r["eval_index"]) < call]
+    else:
+        (out_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2))
+    # No buffer donation: the state of the last completed call must survive a Ctrl-C mid-call.
+    run = jax.jit(jax.vmap(trainer.run)).lower(state).compile()
     evaluate = jax.jit(jax.vmap(trainer.evaluate))
+    finite = jax.jit(jax.vmap(_all_finite))
     compile_s = time.perf_counter() - start
-    rows: list[dict] = []
-    writer = None
+    steps_per_call = trainer.moves_per_call * updates_per_move(cfg)
+    save_every = max(1, round(cfg.checkpoint_every / steps_per_call))
+    fields = None
     with open(out_dir / "metrics.csv", "w", newline="") as fh:
-        call = 0
-        while int(jnp.min(state.train_step)) < cfg.steps:
-            state, metrics = run(state)
-            eval_keys = jax.vmap(lambda k, c=call: jax.random.fold_in(k, 10_000 + c))(keys)
-            results = evaluate(state, eval_keys)
-            jax.block_until_ready(results)
-            wall = time.perf_counter() - start
-            new_rows = _rows(cfg, state, metrics, results, wall)
+        writer = None
+
+        def write(new_rows):
+            nonlocal writer, fields
             if writer is None:
-                writer = csv.DictWriter(fh, fieldnames=list(new_rows[0]))
+                fields = list(new_rows[0])
+                writer = csv.DictWriter(fh, fieldnames=fields)
                 writer.writeheader()
             writer.writerows(new_rows)
             fh.flush()
-            rows.extend(new_rows)
-            call += 1
-            if progress is not None:
-                progress(dict(
-                    train_step=int(jnp.min(state.train_step)),
-                    env_steps=int(jnp.sum(state.env_steps)),
-                    eval_return=float(np.mean([r["eval_return"] for r in new_rows])),
-                    wall_s=wall, compile_s=compile_s,
-                ))
+
+        if rows:
+            write(rows)
+        try:
+            while int(jnp.min(state.train_step)) < cfg.steps:
+                new_state, metrics = run(state)
+                eval_keys = jax.vmap(lambda k, c=call: jax.random.fold_in(k, 10_000 + c))(keys)
+                results = evaluate(new_state, eval_keys)
+                _check_finite(cfg, new_state, metrics, finite(new_state.params), checkpoints)
+                new_rows = _rows(cfg, new_state, metrics, results, call,
+                                 time.perf_counter() - start)
+                write(new_rows)
+                rows.extend(new_rows)
+                state, call = new_state, call + 1
+                if call % save_every == 0:
+                    checkpoints.save(call, state)
+                if progress is not None:
+                    progress(dict(
+                        train_step=int(jnp.min(state.train_step)),
+                        env_steps=int(jnp.sum(state.env_steps)),
+                        eval_return=float(np.mean([r["eval_return"] for r in new_rows])),
+                        wall_s=time.perf_counter() - start, compile_s=compile_s,
+                    ))
+        except KeyboardInterrupt:
+            checkpoints.save(call, state)
+            checkpoints.close()
+            raise
+    checkpoints.save(call, state)
+    checkpoints.close()
     summary = summarise(cfg, rows)
     summary["wall_s"] = time.perf_counter() - start
     summary["compile_s"] = compile_s
@@ -80,14 +114,53 @@ def run_experiment(
     return summary
 
 
-def _rows(cfg: Config, state, metrics: dict, results: dict, wall: float) -> list[dict]:
+def _all_finite(tree) -> jax.Array:
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
+
+
+def _check_finite(cfg: Config, state, metrics: dict, params_ok, checkpoints) -> None:
+    loss_ok = np.isfinite(np.asarray(metrics["loss"]))
+    ok = loss_ok & np.asarray(params_ok)
+    if not ok.all():
+        i = int(np.argmin(ok))
+        what = "the loss" if not loss_ok[i] else "the parameters"
+        last = checkpoints.latest()
+        raise RunError(
+            f"NaN or inf in {what} of seed {cfg.seed + i} by train step "
+            f"{int(state.train_step[i])}; stopped, the last good checkpoint is "
+            f"{'none' if last is None else checkpoints.directory / str(last)}")
+
+
+def _check_same_config(cfg: Config, out_dir: Path) -> None:
+    path = out_dir / "config.json"
+    if not path.exists():
+        raise RunError(f"resume=true but {path} does not exist")
+    saved = json.loads(path.read_text())
+    now = config_to_dict(cfg)
+    diff = [k for k in sorted(set(saved) | set(now)) if saved.get(k) != now.get(k)]
+    if diff:
+        k = diff[0]
+        raise RunError(f"resume=true but {k}={now.get(k)!r} differs from the run's "
+                       f"{k}={saved.get(k)!r} ({path})")
+
+
+def _read_rows(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    ints = ("seed", "train_step", "env_steps", "eval_index")
+    return [{k: (int(v) if k in ints else float(v)) for k, v in r.items()} for r in rows]
+
+
+def _rows(cfg: Config, state, metrics: dict, results: dict, call: int, wall: float) -> list[dict]:
     host = jax.device_get(dict(metrics, **results))
     steps = jax.device_get(state.train_step)
     env_steps = jax.device_get(state.env_steps)
     rows = []
     for i in range(cfg.seeds):
-        row = dict(seed=cfg.seed + i, train_step=int(steps[i]), env_steps=int(env_steps[i]),
-                   wall_s=round(wall, 3))
+        row = dict(seed=cfg.seed + i, eval_index=call, train_step=int(steps[i]),
+                   env_steps=int(env_steps[i]), wall_s=round(wall, 3))
         row.update({k: float(np.asarray(v)[i]) for k, v in sorted(host.items())})
         rows.append(row)
     return rows

@@ -1,0 +1,76 @@
+"""Save and restore the whole training state of every seed with orbax-checkpoint.
+
+The state is one pytree (parameters, optimiser state, replay buffer with priorities, env states,
+RNG keys and counters, with a leading seed axis), so a checkpoint is one ``StandardSave``. Beside
+it we keep the host loop's position (the number of completed host calls) so a resumed run repeats
+exactly the calls, and therefore the numbers, of an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import jax
+import orbax.checkpoint as ocp
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, corrupt, or does not match the run's config/state."""
+
+
+class Checkpoints:
+    """Checkpoints of one run directory (``<run>/checkpoints/<call>``), the newest two kept."""
+
+    def __init__(self, run_dir: Path):
+        self.directory = (Path(run_dir) / "checkpoints").absolute()
+        self._manager = ocp.CheckpointManager(
+            self.directory,
+            options=ocp.CheckpointManagerOptions(max_to_keep=2, enable_async_checkpointing=False,
+                                                 create=True),
+        )
+
+    def save(self, call: int, state: Any) -> None:
+        """Saves ``state`` as of ``call`` completed host calls (a no-op if already saved)."""
+        if self.latest() == call:
+            return
+        self._manager.save(call, args=ocp.args.StandardSave(state), force=True)
+        self._manager.wait_until_finished()
+        (self.directory / "latest.json").write_text(json.dumps({"call": call}))
+
+    def latest(self) -> int | None:
+        return self._manager.latest_step()
+
+    def restore(self, like: Any) -> tuple[int, Any]:
+        """Restores the newest checkpoint into the structure/shapes/dtypes of ``like``."""
+        call = self.latest()
+        if call is None:
+            raise CheckpointError(f"no checkpoint in {self.directory}")
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+        try:
+            state = self._manager.restore(call, args=ocp.args.StandardRestore(abstract))
+        except Exception as err:  # orbax raises many types for corrupt/mismatched files
+            first = str(err).splitlines()[0] if str(err) else type(err).__name__
+            raise CheckpointError(
+                f"checkpoint {self.directory / str(call)} is corrupt or does not match this "
+                f"config: {first[:300]}") from None
+        mismatched = [
+            jax.tree_util.keystr(path) for path, a, b in _leaves_with_path(state, like)
+            if a.shape != b.shape or a.dtype != b.dtype
+        ]
+        if mismatched:
+            raise CheckpointError(
+                f"checkpoint {call} does not match this config (e.g. {mismatched[0]})")
+        return call, state
+
+    def close(self) -> None:
+        self._manager.close()
+
+
+def _leaves_with_path(a: Any, b: Any):
+    flat_a = jax.tree_util.tree_flatten_with_path(a)[0]
+    flat_b = jax.tree.leaves(b)
+    if len(flat_a) != len(flat_b):
+        raise CheckpointError("checkpoint has a different structure from this config's state")
+    return [(path, x, y) for (path, x), y in zip(flat_a, flat_b, strict=True)]

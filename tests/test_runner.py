@@ -1,0 +1,111 @@
+"""The experiment runner: bad input, run directories, checkpoint and resume."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from offzero.checkpoint import CheckpointError
+from offzero.config import Config, resolve
+from offzero.experiment import run_experiment, steps_until_solved
+
+RUN = [sys.executable, str(Path(__file__).parents[1] / "experiments" / "run.py")]
+SMALL = dict(env="minigrid", n=3, steps=60, eval_every=20, eval_episodes=4, checkpoint_every=20,
+             num_envs=2, buffer_size=40, batch_size=8)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["env=chess"], "env='chess' is unknown; allowed: cartpole, minigrid, tictactoe"),
+    (["variant=best"], "variant='best' is unknown"),
+    (["stepz=10"], "unknown key 'stepz'"),
+    (["env=cartpole", "n=4"], "n applies only to env=minigrid"),
+    (["steps"], "'steps' has no value"),
+    (["steps=ten"], "steps"),
+    (["n=1"], "n=1 is out of range"),
+    (["seeds=0"], "seeds=0 is out of range"),
+    (["steps=-5"], "steps=-5 is out of range"),
+    (["gamma=-1"], "gamma=-1.0 is out of range"),
+    (["env=tictactoe", "variant=decay_vp"], "decay_vp is defined for env=cartpole only"),
+    (["resume=true"], "resume=true needs out="),
+])
+def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, needle):
+    out = tmp_path / "run"
+    proc = subprocess.run(RUN + args + ([f"out={out}"] if args != ["resume=true"] else []),
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], lines
+    assert not out.exists() and not (tmp_path / "runs").exists()
+
+
+def test_help_and_print_config(tmp_path):
+    proc = subprocess.run(RUN + ["--help"], capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0
+    for key in ("num_simulations", "alpha", "eval_noise", "resume", "print_config"):
+        assert key in proc.stdout
+    proc = subprocess.run(RUN + ["env=cartpole", "print_config=true"], capture_output=True,
+                          text=True, cwd=tmp_path)
+    cfg = json.loads(proc.stdout)
+    assert cfg["num_simulations"] == 50 and cfg["td_steps"] == 50 and cfg["steps"] == 25000
+    assert not (tmp_path / "runs").exists()
+
+
+def test_existing_run_directory_is_never_overwritten(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "metrics.csv").write_text("precious\n")
+    proc = subprocess.run(RUN + [f"out={out}"], capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 2 and "already exists" in proc.stderr
+    assert (out / "metrics.csv").read_text() == "precious\n"
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
+
+
+def test_killed_run_resumes_to_the_same_numbers(tmp_path):
+    cfg = resolve(Config(**SMALL))
+    full = tmp_path / "full"
+    full.mkdir()
+    run_experiment(cfg, full)
+
+    killed = tmp_path / "killed"
+    killed.mkdir()
+
+    def kill_after_first_call(_):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_experiment(cfg, killed, progress=kill_after_first_call)
+    assert len(_rows(killed / "metrics.csv")) == 1  # one chunk done, then killed
+    summary = run_experiment(cfg, killed, resume=True)
+    assert _rows(killed / "metrics.csv") == _rows(full / "metrics.csv")
+    assert summary["train_steps"] == [60]
+
+
+def test_corrupt_checkpoint_is_a_clear_error_and_files_stay(tmp_path):
+    cfg = resolve(Config(**SMALL))
+    out = tmp_path / "run"
+    out.mkdir()
+    run_experiment(cfg, out)
+    latest = max(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
+    for f in (out / "checkpoints" / str(latest)).rglob("*"):
+        if f.is_file() and f.stat().st_size > 0:
+            f.write_bytes(b"garbage")
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    with pytest.raises(CheckpointError, match="corrupt or does not match"):
+        run_experiment(cfg, out, resume=True)
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+
+
+def test_steps_until_solved_known_answer():
+    rows = [dict(seed=s, train_step=t, eval_return=r) for s, t, r in [
+        (0, 100, 50.0), (0, 200, 200.0), (0, 300, 480.0),
+        (1, 100, 10.0), (1, 200, 150.0), (1, 300, 300.0)]]
+    got = steps_until_solved(rows, 195.0)
+    assert got == dict(per_seed={"0": 200, "1": 300}, across_seeds=300)
+    assert steps_until_solved(rows, 475.0) == dict(per_seed={"0": 300, "1": None}, across_seeds=None)
