@@ -102,3 +102,32 @@ def test_tree_minmax_qtransform_uses_whole_tree():
     # a single visited edge: max == min, raw Q is used (muzero-general's MinMaxStats rule)
     one = _hand_tree(jnp.array([[1, 0], [0, 0], [0, 0]]), values, rewards)
     np.testing.assert_allclose(qtransform_tree_minmax(one, 0), [1.0, 0.0])
+
+
+def test_muzero_general_root_selection_first_visit_uniform_then_puct():
+    from offzero.search import muzero_general_root_selection
+
+    n, a = 3, 3
+    z = jnp.zeros((n, a))
+    tree = mctx.Tree(
+        node_visits=jnp.array([1, 0, 0]), raw_values=jnp.zeros(n), node_values=jnp.zeros(n),
+        parents=jnp.zeros(n, jnp.int32), action_from_parent=jnp.zeros(n, jnp.int32),
+        children_index=jnp.full((n, a), -1, jnp.int32),
+        children_prior_logits=jnp.log(jnp.array([[0.8, 0.1, 0.1]] * n)),
+        children_visits=jnp.zeros((n, a), jnp.int32), children_rewards=z,
+        children_discounts=jnp.ones((n, a)), children_values=z, embeddings=jnp.zeros((n, 1)),
+        root_invalid_actions=jnp.array([0.0, 0.0, 1.0]), extra_data=None,
+    )
+    select = jax.jit(jax.vmap(lambda k: muzero_general_root_selection(
+        k, tree, 0, pb_c_init=1.25, pb_c_base=19652.0,
+        qtransform=mctx.qtransform_by_parent_and_siblings)))
+    first = np.asarray(select(jax.random.split(jax.random.PRNGKey(0), 2000)))
+    # N_parent = 0: every score is 0, so the choice is uniform over the two legal actions
+    freq = np.bincount(first, minlength=3) / 2000
+    np.testing.assert_allclose(freq, [0.5, 0.5, 0.0], atol=0.04)
+    # after one visit of action 1 (Q = 0): pUCT = sqrt(1) * pb_c * prior / (1 + n)
+    visited = tree.replace(children_visits=jnp.zeros((n, a), jnp.int32).at[0, 1].set(1))
+    again = jax.vmap(lambda k: muzero_general_root_selection(
+        k, visited, 0, pb_c_init=1.25, pb_c_base=19652.0,
+        qtransform=mctx.qtransform_by_parent_and_siblings))(jax.random.split(jax.random.PRNGKey(1), 10))
+    np.testing.assert_array_equal(again, 0)  # 0.8 * pb_c > 0.1 * pb_c / 2 + q-score

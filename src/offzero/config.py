@@ -56,6 +56,7 @@ class Config:
     dirichlet_fraction: float = 0.25  # root noise mixing fraction
     pb_c_init: float = 1.25  # pUCT c1
     pb_c_base: float = 19652.0  # pUCT c2
+    root_selection: str = "mctx"  # mctx | muzero_general (random first root visit, SPEC 2.2)
     qtransform: str = "parent_siblings"  # parent_siblings (mctx default) | tree_minmax (muzero-general)
     temperatures: list[float] | None = None  # visit-count temperatures, switched at...
     temperature_fractions: list[float] | None = None  # ...these fractions of `steps`
@@ -187,6 +188,8 @@ def _validate(c: Config) -> None:
     _check(0 <= c.per_alpha <= 1, f"per_alpha={c.per_alpha} is out of range; allowed: [0, 1]")
     _check(c.qtransform in QTRANSFORMS,
            f"qtransform={c.qtransform!r} is unknown; allowed: {', '.join(QTRANSFORMS)}")
+    _check(c.root_selection in ("mctx", "muzero_general"),
+           f"root_selection={c.root_selection!r} is unknown; allowed: mctx, muzero_general")
     _check(c.offpolicy_bootstrap in ("tree", "network"),
            f"offpolicy_bootstrap={c.offpolicy_bootstrap!r} is unknown; allowed: tree, network")
     _check(c.opponent in ("expert", "random", "minimax"),

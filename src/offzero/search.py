@@ -59,6 +59,32 @@ def add_root_noise(
     return jnp.where(legal, jnp.log(jnp.maximum(mixed, 1e-30)), _NEG)
 
 
+def muzero_general_root_selection(
+    rng_key: chex.PRNGKey,
+    tree: mctx.Tree,
+    node_index: chex.Numeric,
+    *,
+    pb_c_init: float,
+    pb_c_base: float,
+    qtransform: Callable,
+) -> chex.Array:
+    """pUCT at the root as muzero-general computes it (a ``root_action_selection_fn`` hook).
+
+    muzero-general's root visit count is the sum of its children's visits: the root's own network
+    value is not a visit. So the first simulation scores every child 0 and picks one uniformly at
+    random, and exact ties are broken uniformly (SPEC §2.2). mctx instead starts the root at one
+    visit, which sends the first simulation to the highest prior. ``tree`` is unbatched.
+    """
+    visits = tree.children_visits[node_index]
+    n_parent = jnp.sum(visits).astype(jnp.float32)
+    pb_c = pb_c_init + jnp.log((n_parent + pb_c_base + 1.0) / pb_c_base)
+    prior = jax.nn.softmax(tree.children_prior_logits[node_index])
+    score = jnp.sqrt(n_parent) * pb_c * prior / (visits + 1.0) + qtransform(tree, node_index)
+    score = jnp.where(tree.root_invalid_actions > 0, -jnp.inf, score)
+    ties = score >= jnp.max(score)
+    return jax.random.categorical(rng_key, jnp.where(ties, 0.0, -jnp.inf)).astype(jnp.int32)
+
+
 def make_recurrent_fn(net: MuZeroNet, discount: float, two_player: bool) -> mctx.RecurrentFn:
     """Dynamics + prediction as an mctx ``recurrent_fn(params, rng, action [B], s [B, E])``."""
     step_discount = -discount if two_player else discount
@@ -103,19 +129,31 @@ def make_search(
     pb_c_init: float,
     pb_c_base: float,
     qtransform: str,
+    root_selection: str = "mctx",
 ) -> Callable:
-    """Returns ``search(params, key, obs [B, ...], legal [B, A], noise: bool) -> PolicyOutput``."""
+    """Returns ``search(params, key, obs [B, ...], legal [B, A], noise: bool) -> PolicyOutput``.
+
+    ``root_selection``: "mctx" (``mctx.muzero_policy`` as it is) or "muzero_general" (the same
+    search through ``mctx.search`` with :func:`muzero_general_root_selection` at the root).
+    """
     recurrent_fn = make_recurrent_fn(net, discount, two_player)
     root_fn = make_root_fn(net)
-    policy = functools.partial(
-        mctx.muzero_policy,
-        recurrent_fn=recurrent_fn,
-        num_simulations=num_simulations,
-        qtransform=QTRANSFORMS[qtransform],
-        dirichlet_fraction=0.0,  # our own legal-only noise is already in the root prior
-        pb_c_init=pb_c_init,
-        pb_c_base=pb_c_base,
-    )
+    selection = dict(pb_c_init=pb_c_init, pb_c_base=pb_c_base, qtransform=QTRANSFORMS[qtransform])
+    interior = functools.partial(mctx.muzero_action_selection, **selection)
+    root_select = {
+        "mctx": functools.partial(interior, depth=0),
+        "muzero_general": functools.partial(muzero_general_root_selection, **selection),
+    }[root_selection]
+
+    def policy(params, key, root, invalid_actions):
+        tree = mctx.search(
+            params, key, root=root, recurrent_fn=recurrent_fn,
+            root_action_selection_fn=root_select, interior_action_selection_fn=interior,
+            num_simulations=num_simulations, invalid_actions=invalid_actions,
+        )
+        weights = visit_policy(tree)
+        return mctx.PolicyOutput(action=jnp.argmax(weights, axis=-1).astype(jnp.int32),
+                                 action_weights=weights, search_tree=tree)
 
     def search(params, key, obs, legal, noise):
         noise_key, search_key = jax.random.split(key)
@@ -124,6 +162,8 @@ def make_search(
         noisy = add_root_noise(noise_key, root.prior_logits, legal, dirichlet_alpha,
                                dirichlet_fraction)
         root = root.replace(prior_logits=jnp.where(noise, noisy, root.prior_logits))
+        # Root prior logits of illegal actions are already -1e9 when noise is on; mask always.
+        root = root.replace(prior_logits=jnp.where(legal, root.prior_logits, _NEG))
         return policy(params, search_key, root, invalid_actions=~legal)
 
     return search

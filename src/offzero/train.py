@@ -133,7 +133,7 @@ def make_train(cfg: Config) -> Trainer:
     search_kwargs = dict(
         discount=cfg.discount, two_player=two_player, dirichlet_alpha=cfg.dirichlet_alpha,
         dirichlet_fraction=cfg.dirichlet_fraction, pb_c_init=cfg.pb_c_init,
-        pb_c_base=cfg.pb_c_base, qtransform=cfg.qtransform,
+        pb_c_base=cfg.pb_c_base, qtransform=cfg.qtransform, root_selection=cfg.root_selection,
     )
     search = make_search(net, num_simulations=cfg.num_simulations, **search_kwargs)
     target_kwargs = dict(num_unroll_steps=K, td_steps=cfg.td_steps, discount=cfg.discount,
