@@ -81,6 +81,7 @@ class Config:
     per_alpha: float = 0.5  # prioritised replay exponent
     # Off-policy targets (the paper's method).
     extension_simulations: int | None = None  # budget per extra search at a short path's leaf
+    offpolicy: bool | None = None  # build the simulated targets (None: iff gamma or delta > 0)
     offpolicy_bootstrap: str = "tree"  # tree | network: value used at the end of a greedy path
     # Evaluation.
     eval_every: int | None = None  # train steps between evaluations

@@ -8,26 +8,45 @@ through a callback; nothing inside a call syncs with the host.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from offzero.checkpoint import Checkpoints
-from offzero.config import Config, updates_per_move
+from offzero.config import Config, base_weights, updates_per_move
 from offzero.overrides import config_to_dict
-from offzero.train import make_train
+from offzero.train import decay_mask, make_train
 
 SOLVED_THRESHOLDS = (195.0, 475.0)
 
 
-def seed_keys(cfg: Config) -> jax.Array:
-    return jnp.stack([jax.random.PRNGKey(cfg.seed + i) for i in range(cfg.seeds)])
+class Instance(NamedTuple):
+    """One entry of the vmapped axis: a (variant, seed) pair with its loss weights."""
+
+    variant: str
+    seed: int
+    weights: tuple[float, float, float, float]
+    decay: tuple[float, float, float, float]
+
+
+def instances(cfg: Config, variants: list[str] | None = None) -> list[Instance]:
+    """``cfg.seeds`` seeds of each variant (default: just ``cfg.variant``), seeds paired across
+    variants. Explicit alpha..delta in ``cfg`` apply only when ``variants`` is not given."""
+    out = []
+    for v in variants or [cfg.variant]:
+        vc = cfg if not variants else dataclasses.replace(
+            cfg, variant=v, alpha=None, beta=None, gamma=None, delta=None)
+        mask = tuple(float(x) for x in decay_mask(vc))
+        out += [Instance(v, cfg.seed + i, base_weights(vc), mask) for i in range(cfg.seeds)]
+    return out
 
 
 class RunError(RuntimeError):
@@ -39,18 +58,24 @@ def run_experiment(
     out_dir: Path,
     progress: Callable[[dict], None] | None = None,
     resume: bool = False,
+    variants: list[str] | None = None,
 ) -> dict:
     """Trains ``cfg.seeds`` seeds in one vmapped program, writing into ``out_dir``.
 
     Writes ``config.json`` first, appends to ``metrics.csv`` at every evaluation point, saves a
     checkpoint every ``checkpoint_every`` train steps, on Ctrl-C and at the end, and writes
     ``summary.json`` at the end. ``resume=True`` continues from the newest checkpoint of
-    ``out_dir`` and reproduces the numbers of an uninterrupted run. Returns the summary.
+    ``out_dir`` and reproduces the numbers of an uninterrupted run. ``variants`` puts several
+    variants on the same vmapped axis as the seeds (one compiled program; ``cfg.offpolicy``
+    should then be true if any of them uses the simulated targets). Returns the summary.
     """
     start = time.perf_counter()
     trainer = make_train(cfg)
-    keys = seed_keys(cfg)
-    state = jax.jit(jax.vmap(trainer.init))(keys)
+    runs = instances(cfg, variants)
+    keys = jnp.stack([jax.random.PRNGKey(r.seed) for r in runs])
+    weights = jnp.asarray([r.weights for r in runs], jnp.float32)
+    decay = jnp.asarray([r.decay for r in runs], jnp.float32)
+    state = jax.jit(jax.vmap(trainer.init))(keys, weights, decay)
     checkpoints = Checkpoints(out_dir)
     call, rows = 0, []
     if resume:
@@ -86,8 +111,8 @@ def run_experiment(
                 new_state, metrics = run(state)
                 eval_keys = jax.vmap(lambda k, c=call: jax.random.fold_in(k, 10_000 + c))(keys)
                 results = evaluate(new_state, eval_keys)
-                _check_finite(cfg, new_state, metrics, finite(new_state.params), checkpoints)
-                new_rows = _rows(cfg, new_state, metrics, results, call,
+                _check_finite(runs, new_state, metrics, finite(new_state.params), checkpoints)
+                new_rows = _rows(runs, new_state, metrics, results, call,
                                  time.perf_counter() - start)
                 write(new_rows)
                 rows.extend(new_rows)
@@ -118,7 +143,7 @@ def _all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
 
 
-def _check_finite(cfg: Config, state, metrics: dict, params_ok, checkpoints) -> None:
+def _check_finite(runs: list[Instance], state, metrics: dict, params_ok, checkpoints) -> None:
     loss_ok = np.isfinite(np.asarray(metrics["loss"]))
     ok = loss_ok & np.asarray(params_ok)
     if not ok.all():
@@ -126,7 +151,7 @@ def _check_finite(cfg: Config, state, metrics: dict, params_ok, checkpoints) -> 
         what = "the loss" if not loss_ok[i] else "the parameters"
         last = checkpoints.latest()
         raise RunError(
-            f"NaN or inf in {what} of seed {cfg.seed + i} by train step "
+            f"NaN or inf in {what} of seed {runs[i].seed} (variant {runs[i].variant}) by train step "
             f"{int(state.train_step[i])}; stopped, the last good checkpoint is "
             f"{'none' if last is None else checkpoints.directory / str(last)}")
 
@@ -150,16 +175,18 @@ def _read_rows(path: Path) -> list[dict]:
     with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))
     ints = ("seed", "train_step", "env_steps", "eval_index")
-    return [{k: (int(v) if k in ints else float(v)) for k, v in r.items()} for r in rows]
+    conv = lambda k, v: v if k == "variant" else int(v) if k in ints else float(v)
+    return [{k: conv(k, v) for k, v in r.items()} for r in rows]
 
 
-def _rows(cfg: Config, state, metrics: dict, results: dict, call: int, wall: float) -> list[dict]:
+def _rows(runs: list[Instance], state, metrics: dict, results: dict, call: int,
+          wall: float) -> list[dict]:
     host = jax.device_get(dict(metrics, **results))
     steps = jax.device_get(state.train_step)
     env_steps = jax.device_get(state.env_steps)
     rows = []
-    for i in range(cfg.seeds):
-        row = dict(seed=cfg.seed + i, eval_index=call, train_step=int(steps[i]),
+    for i, r in enumerate(runs):
+        row = dict(variant=r.variant, seed=r.seed, eval_index=call, train_step=int(steps[i]),
                    env_steps=int(env_steps[i]), wall_s=round(wall, 3))
         row.update({k: float(np.asarray(v)[i]) for k, v in sorted(host.items())})
         rows.append(row)
@@ -167,13 +194,24 @@ def _rows(cfg: Config, state, metrics: dict, results: dict, call: int, wall: flo
 
 
 def summarise(cfg: Config, rows: list[dict]) -> dict:
-    """Final and best returns per seed and across seeds; Cartpole steps until solved; W/D/L."""
+    """Per variant: final and best returns per seed and across seeds, Cartpole steps until
+    solved, TicTacToe W/D/L. A single-variant run also has these at the top level."""
+    names = list(dict.fromkeys(r.get("variant", cfg.variant) for r in rows))
+    per = {v: _summarise_variant(cfg, [r for r in rows if r.get("variant", cfg.variant) == v])
+           for v in names}
+    out = dict(env=cfg.env, n=cfg.n, variants=per)
+    if len(per) == 1:
+        out.update(dict(variant=names[0], **per[names[0]]))
+    return out
+
+
+def _summarise_variant(cfg: Config, rows: list[dict]) -> dict:
     seeds = sorted({r["seed"] for r in rows})
     by_seed = {s: [r for r in rows if r["seed"] == s] for s in seeds}
     final = [by_seed[s][-1]["eval_return"] for s in seeds]
     best = [max(r["eval_return"] for r in by_seed[s]) for s in seeds]
     out = dict(
-        env=cfg.env, n=cfg.n, variant=cfg.variant, seeds=seeds,
+        seeds=seeds,
         final_return=dict(per_seed=final, mean=float(np.mean(final)), std=float(np.std(final))),
         best_return=dict(per_seed=best, mean=float(np.mean(best))),
         train_steps=[by_seed[s][-1]["train_step"] for s in seeds],

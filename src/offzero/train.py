@@ -117,7 +117,10 @@ def weights_at(cfg: Config, weights: jax.Array, decay: jax.Array, train_step: ja
 
 
 def offpolicy_enabled(cfg: Config) -> bool:
-    """Whether the simulated (greedy-path) targets are needed: gamma or delta can be > 0."""
+    """Whether the simulated (greedy-path) targets are built: ``cfg.offpolicy`` if set, else
+    whenever the variant's gamma or delta is > 0."""
+    if cfg.offpolicy is not None:
+        return cfg.offpolicy
     _, _, gamma, delta = base_weights(cfg)
     return gamma > 0 or delta > 0
 

@@ -1,0 +1,76 @@
+"""Run a grid of experiments in as few compiled programs as possible.
+
+    python experiments/sweep.py out=runs/table1 envs=minigrid ns=3,4,5,6 \
+        variants=muzero,m0off,m0gb,m0offv,m0all,decay seeds=6 [any Config key=value]
+
+One program per (env, n): every variant and seed of that cell is one entry of the vmapped axis.
+A cell whose ``summary.json`` exists is skipped; one with a checkpoint but no summary is resumed.
+Every other ``key=value`` is a Config override applied to every cell (e.g. ``steps=2000``).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+SWEEP_KEYS = {"out": "runs/sweep", "envs": "minigrid", "ns": "6",
+              "variants": "muzero,m0off,m0gb,m0offv,m0all,decay"}
+
+
+def main(argv: list[str]) -> int:
+    from offzero.config import ConfigError
+    from offzero.overrides import parse_overrides
+
+    sweep = dict(SWEEP_KEYS)
+    rest = []
+    for arg in argv:
+        key = arg.split("=", 1)[0]
+        if key in sweep and "=" in arg:
+            sweep[key] = arg.split("=", 1)[1]
+        else:
+            rest.append(arg)
+    cells = []
+    try:
+        for env in sweep["envs"].split(","):
+            ns = [int(n) for n in sweep["ns"].split(",")] if env == "minigrid" else [None]
+            for n in ns:
+                extra = [f"env={env}"] + ([f"n={n}"] if n is not None else [])
+                variants = sweep["variants"].split(",")
+                if "decay_vp" in variants and env != "cartpole":
+                    variants = [v for v in variants if v != "decay_vp"]
+                # resolve() validates each variant for this env
+                for v in variants:
+                    parse_overrides(extra + rest + [f"variant={v}"])
+                cfg, _ = parse_overrides(extra + rest + ["offpolicy=true"])
+                cells.append((cfg, variants))
+    except (ConfigError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+    from offzero.experiment import run_experiment
+
+    root = Path(sweep["out"])
+    for cfg, variants in cells:
+        cell = root / f"{cfg.env}-{cfg.n if cfg.env == 'minigrid' else 0}"
+        if (cell / "summary.json").exists():
+            print(f"[sweep] {cell}: finished, skipped", flush=True)
+            continue
+        resume = (cell / "checkpoints").exists() and (cell / "config.json").exists()
+        cell.mkdir(parents=True, exist_ok=True)
+        start = time.perf_counter()
+
+        def progress(p, cell=cell, cfg=cfg):
+            print(f"[sweep] {cell.name} train_step={p['train_step']}/{cfg.steps} "
+                  f"eval_return={p['eval_return']:.2f} wall={p['wall_s']:.0f}s", flush=True)
+
+        summary = run_experiment(cfg, cell, progress, resume=resume, variants=variants)
+        finals = {v: f"{s['final_return']['mean']:.2f}±{s['final_return']['std']:.2f}"
+                  for v, s in summary["variants"].items()}
+        print(f"[sweep] {cell}: {finals} ({time.perf_counter() - start:.0f}s)", flush=True)
+    print(root)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
