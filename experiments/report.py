@@ -1,0 +1,165 @@
+"""Paper-style report of one or more runs: ``python experiments/report.py RUN_DIR... [--out DIR]``.
+
+Reads ``metrics.csv`` and ``config.json`` of each run directory (a ``run.py`` run or a
+``sweep.py`` cell), groups by (game, grid size, variant) and writes into ``DIR`` (default
+``<first RUN_DIR>/report``): ``report.md`` (final return mean ± std over seeds beside the paper's
+Table 1 and the difference, IQM with a bootstrap 95% CI over seeds, Cartpole steps until solved)
+and one figure per game/grid size (``curves-<game>.png`` and ``.svg``: the mean over seeds with a
+min-max band per variant, as the paper's figures).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+# Paper Table 1 (SPEC §6.8): final reward mean ± spread; TicTacToe: (muzero, opponent) reward.
+PAPER = {
+    "cartpole": {"muzero": (306, 136), "m0off": (123, 74), "m0gb": (178, 92),
+                 "m0offv": (250, 131), "m0all": (223, 93), "decay": (253, 121),
+                 "decay_vp": (295, 143)},
+    "tictactoe": {"muzero": (6.51, 4.95), "m0off": (1.22, 2.31), "m0gb": (2.54, 2.80),
+                  "m0offv": (5.44, 4.52), "m0all": (3.89, 3.96), "decay": (7.23, 5.49)},
+    "minigrid-3": {"muzero": (9.80, 0.18), "m0off": (1.51, 1.80), "m0gb": (9.67, 0.44),
+                   "m0offv": (9.81, 0.17), "m0all": (9.45, 0.70), "decay": (9.74, 0.59)},
+    "minigrid-4": {"muzero": (9.48, 0.61), "m0off": (1.23, 0.84), "m0gb": (5.81, 4.8),
+                   "m0offv": (9.52, 1.25), "m0all": (7.67, 3.02), "decay": (9.64, 0.45)},
+    "minigrid-5": {"muzero": (9.10, 0.80), "m0off": (0.75, 0.73), "m0gb": (1.36, 0.67),
+                   "m0offv": (9.20, 1.20), "m0all": (7.78, 2.67), "decay": (9.39, 0.83)},
+    "minigrid-6": {"muzero": (8.73, 1.20), "m0off": (0.26, 0.52), "m0gb": (0.44, 0.76),
+                   "m0offv": (8.88, 1.33), "m0all": (7.40, 2.34), "decay": (9.18, 0.97)},
+}
+PAPER_STEPS_UNTIL_SOLVED = {"muzero": 4148, "m0offv": 3745, "m0all": 3348, "decay": 6648,
+                            "decay_vp": 5848}
+
+
+def iqm(x: np.ndarray) -> float:
+    """Interquartile mean: the mean of the middle 50% (drops floor(n/4) from each end, as
+    scipy.stats.trim_mean(x, 0.25) and rliable do)."""
+    x = np.sort(np.asarray(x, float))
+    cut = int(0.25 * len(x))
+    return float(np.mean(x[cut: len(x) - cut]))
+
+
+def bootstrap_ci(x: np.ndarray, stat=iqm, reps: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap 95% CI of ``stat`` over resampled seeds (fixed RNG: reproducible)."""
+    x = np.asarray(x, float)
+    rng = np.random.default_rng(seed)
+    stats = [stat(x[rng.integers(0, len(x), len(x))]) for _ in range(reps)]
+    lo, hi = np.percentile(stats, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def load(run_dirs: list[Path]) -> dict:
+    """(game key, variant) -> {seed: [rows in eval order]}; game key is e.g. 'minigrid-6'."""
+    groups: dict = defaultdict(lambda: defaultdict(list))
+    for d in run_dirs:
+        cfg = json.loads((d / "config.json").read_text())
+        game = cfg["env"] + (f"-{cfg['n']}" if cfg["env"] == "minigrid" else "")
+        with open(d / "metrics.csv", newline="") as fh:
+            for r in csv.DictReader(fh):
+                variant = r.get("variant") or cfg["variant"]
+                groups[(game, variant)][(str(d), int(r["seed"]))].append(
+                    {k: (v if k == "variant" else float(v)) for k, v in r.items()})
+    return groups
+
+
+def curves(seed_rows: dict, key: str = "eval_return"):
+    """Mean, min and max over seeds per evaluation index, and the mean train step there."""
+    n = min(len(v) for v in seed_rows.values())
+    vals = np.array([[rows[i][key] for i in range(n)] for rows in seed_rows.values()])
+    steps = np.array([[rows[i]["train_step"] for i in range(n)] for rows in seed_rows.values()])
+    return steps.mean(0), vals.mean(0), vals.min(0), vals.max(0)
+
+
+def summarise(groups: dict) -> list[dict]:
+    table = []
+    for (game, variant), seed_rows in sorted(groups.items()):
+        finals = np.array([rows[-1]["eval_return"] for rows in seed_rows.values()])
+        lo, hi = bootstrap_ci(finals)
+        row = dict(game=game, variant=variant, seeds=len(finals), mean=float(finals.mean()),
+                   std=float(finals.std()), iqm=iqm(finals), ci=(lo, hi))
+        paper = PAPER.get(game, {}).get(variant)
+        row["paper"] = paper
+        row["diff"] = None if paper is None else row["mean"] - paper[0]
+        if game == "tictactoe":
+            row["opponent"] = float(np.mean([r[-1]["opponent_reward"] for r in seed_rows.values()]))
+        if game == "cartpole":
+            steps, mean, _, _ = curves(seed_rows)
+            hit = np.nonzero(mean >= 195.0)[0]
+            row["solved"] = int(steps[hit[0]]) if len(hit) else None
+        table.append(row)
+    return table
+
+
+def markdown(table: list[dict]) -> str:
+    lines = ["| game | variant | seeds | final mean ± std | IQM [95% CI] | paper | ours − paper | extra |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in table:
+        paper = "—" if r["paper"] is None else f"{r['paper'][0]} ± {r['paper'][1]}"
+        diff = "—" if r["diff"] is None else f"{r['diff']:+.2f}"
+        extra = ""
+        if "opponent" in r:
+            extra = f"opponent reward {r['opponent']:.2f}"
+        if "solved" in r:
+            extra = (f"steps until solved (195): {r['solved']} "
+                     f"(paper {PAPER_STEPS_UNTIL_SOLVED.get(r['variant'], 'not solved')})")
+        lines.append(
+            f"| {r['game']} | {r['variant']} | {r['seeds']} | {r['mean']:.2f} ± {r['std']:.2f} | "
+            f"{r['iqm']:.2f} [{r['ci'][0]:.2f}, {r['ci'][1]:.2f}] | {paper} | {diff} | {extra} |")
+    return "\n".join(lines) + "\n"
+
+
+def figures(groups: dict, out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    for game in sorted({g for g, _ in groups}):
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for (g, variant), seed_rows in sorted(groups.items()):
+            if g != game:
+                continue
+            steps, mean, lo, hi = curves(seed_rows)
+            ax.plot(steps, mean, label=variant)
+            ax.fill_between(steps, lo, hi, alpha=0.2)
+        ax.set_xlabel("training step")
+        ax.set_ylabel("test return (mean, min-max band over seeds)")
+        ax.set_title(game)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        for ext in ("png", "svg"):
+            path = out / f"curves-{game}.{ext}"
+            fig.savefig(path, dpi=120)
+            written.append(path)
+        plt.close(fig)
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args(argv)
+    missing = [d for d in args.runs if not (d / "metrics.csv").exists()]
+    if missing:
+        parser.error(f"no metrics.csv in {missing[0]}")
+    out = args.out or args.runs[0] / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    groups = load(args.runs)
+    table = summarise(groups)
+    (out / "report.md").write_text("# offzero report\n\n" + markdown(table))
+    figures(groups, out)
+    print(out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

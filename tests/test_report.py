@@ -1,0 +1,52 @@
+"""experiments/report.py on a small synthetic set of metrics with known answers."""
+
+import csv
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+
+spec = importlib.util.spec_from_file_location(
+    "report", Path(__file__).parents[1] / "experiments" / "report.py")
+report = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(report)
+
+
+def _write_run(d: Path, env: str, variant: str, curves_by_seed: dict, n=None):
+    d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps(dict(env=env, n=n, variant=variant)))
+    with open(d / "metrics.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=["variant", "seed", "eval_index", "train_step",
+                                           "eval_return", "opponent_reward"])
+        w.writeheader()
+        for seed, returns in curves_by_seed.items():
+            for i, r in enumerate(returns):
+                w.writerow(dict(variant=variant, seed=seed, eval_index=i, train_step=100 * (i + 1),
+                                eval_return=r, opponent_reward=0.0))
+
+
+def test_iqm_and_bootstrap_known_answers():
+    assert report.iqm(np.arange(1, 9)) == 4.5  # mean of 3, 4, 5, 6
+    assert report.iqm([1.0, 2.0, 3.0]) == 2.0  # n < 4: nothing trimmed
+    lo, hi = report.bootstrap_ci(np.full(6, 7.0))
+    assert lo == hi == 7.0
+    lo, hi = report.bootstrap_ci(np.arange(10.0))
+    assert lo < report.iqm(np.arange(10.0)) < hi
+
+
+def test_report_table_and_figures(tmp_path):
+    _write_run(tmp_path / "a", "cartpole", "muzero",
+               {0: [100, 200, 300], 1: [50, 190, 250]})
+    _write_run(tmp_path / "b", "minigrid", "decay", {0: [0, 10, 10], 1: [0, 0, 8]}, n=6)
+    assert report.main([str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    out = tmp_path / "a" / "report"
+    text = (out / "report.md").read_text()
+    # cartpole muzero: finals 300, 250 -> mean 275 ± 25; paper 306 -> -31.00
+    assert "| cartpole | muzero | 2 | 275.00 ± 25.00 |" in text and "| -31.00 |" in text
+    # mean curve 75, 195, 275 -> solved (>= 195) at the 2nd evaluation, step 200
+    assert "steps until solved (195): 200 (paper 4148)" in text
+    # minigrid-6 decay: finals 10, 8 -> 9.00 ± 1.00 vs the paper's 9.18
+    assert "| minigrid-6 | decay | 2 | 9.00 ± 1.00 |" in text and "| -0.18 |" in text
+    for name in ("curves-cartpole.png", "curves-cartpole.svg", "curves-minigrid-6.png"):
+        assert (out / name).stat().st_size > 1000
