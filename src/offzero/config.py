@@ -89,6 +89,7 @@ class Config:
     eval_noise: bool = True  # root noise in test games, as muzero-general does
     opponent: str = "expert"  # TicTacToe test opponent: expert | random | minimax
     checkpoint_every: int = 5000  # train steps between checkpoints (and one at the end)
+    devices: int = 0  # devices to shard the seed/variant axis over (0 = all visible)
 
     # Filled by resolve(): not user keys.
     _resolved: bool = field(default=False, repr=False)
@@ -179,6 +180,7 @@ def _validate(c: Config) -> None:
                 "eval_episodes", "lr_decay_steps", "extension_simulations", "checkpoint_every"):
         _check(getattr(c, key) >= 1, f"{key}={getattr(c, key)} is out of range; allowed: >= 1")
     _check(c.seed >= 0, f"seed={c.seed} is out of range; allowed: >= 0")
+    _check(c.devices >= 0, f"devices={c.devices} is out of range; allowed: >= 0 (0 = all)")
     for key in ("lr_init", "train_ratio", "lr_decay_rate", "value_loss_weight"):
         _check(getattr(c, key) > 0, f"{key}={getattr(c, key)} is out of range; allowed: > 0")
     _check(0 < c.discount <= 1, f"discount={c.discount} is out of range; allowed: (0, 1]")

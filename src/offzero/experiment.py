@@ -75,12 +75,14 @@ def run_experiment(
     keys = jnp.stack([jax.random.PRNGKey(r.seed) for r in runs])
     weights = jnp.asarray([r.weights for r in runs], jnp.float32)
     decay = jnp.asarray([r.decay for r in runs], jnp.float32)
-    state = jax.jit(jax.vmap(trainer.init))(keys, weights, decay)
+    keys = shard_runs(cfg, keys)
+    state = shard_runs(cfg, jax.jit(jax.vmap(trainer.init))(keys, weights, decay))
     checkpoints = Checkpoints(out_dir)
     call, rows = 0, []
     if resume:
         _check_same_config(cfg, out_dir)
         call, state = checkpoints.restore(state)
+        state = shard_runs(cfg, state)
         rows = [r for r in _read_rows(out_dir / "metrics.csv") if int(r["eval_index"]) < call]
     else:
         (out_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2))
@@ -137,6 +139,22 @@ def run_experiment(
     summary["compile_s"] = compile_s
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def shard_runs(cfg: Config, tree):
+    """Places the leading (seed x variant) axis of ``tree`` across devices with a 1-D mesh.
+
+    Everything downstream is vmapped over that axis with no cross-entry communication, so jit
+    partitions the whole program by it. One device (the usual CPU case), or an axis that does not
+    divide evenly, leaves the arrays where they are.
+    """
+    devices = jax.devices()[: cfg.devices or None]
+    size = jax.tree.leaves(tree)[0].shape[0]
+    if len(devices) < 2 or size % len(devices):
+        return tree
+    mesh = jax.sharding.Mesh(np.asarray(devices), ("runs",))
+    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("runs"))
+    return jax.device_put(tree, sharding)
 
 
 def _all_finite(tree) -> jax.Array:
