@@ -101,8 +101,11 @@ def test_muzero_learns_minigrid3():
 
 @pytest.mark.slow
 def test_muzero_learns_minigrid6_slow():
-    cfg = resolve(Config(env="minigrid", n=6, seeds=2, steps=8000, eval_every=2000))
+    """MiniGrid 6x6, 2 seeds, 8000 steps: a random policy scores ~6.1 (12 moves for 10 needed);
+    the last three evaluations must average >= 8.5 (the 4-seed 20k run sits at ~10 from 5k)."""
+    cfg = resolve(Config(env="minigrid", n=6, seeds=2, steps=8000, eval_every=1000))
     trainer = make_train(cfg)
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
     _, metrics = jax.jit(jax.vmap(trainer.train))(keys)
-    assert float(np.mean(metrics["eval_return"][:, -1])) >= 7.0
+    assert _random_policy_return(6) < 6.5
+    assert float(np.mean(metrics["eval_return"][:, -3:])) >= 8.5
