@@ -28,6 +28,11 @@ from offzero.train import decay_mask, make_train
 SOLVED_THRESHOLDS = (195.0, 475.0)
 
 
+def seed_keys(cfg: Config) -> jax.Array:
+    """``[seeds, 2]`` the PRNG keys of seeds ``cfg.seed .. cfg.seed + seeds - 1``."""
+    return jnp.stack([jax.random.PRNGKey(cfg.seed + i) for i in range(cfg.seeds)])
+
+
 class Instance(NamedTuple):
     """One entry of the vmapped axis: a (variant, seed) pair with its loss weights."""
 
