@@ -98,15 +98,13 @@ def run_experiment(
     compile_s = time.perf_counter() - start
     steps_per_call = trainer.moves_per_call * updates_per_move(cfg)
     save_every = max(1, round(cfg.checkpoint_every / steps_per_call))
-    fields = None
     with open(out_dir / "metrics.csv", "w", newline="") as fh:
         writer = None
 
         def write(new_rows):
-            nonlocal writer, fields
+            nonlocal writer
             if writer is None:
-                fields = list(new_rows[0])
-                writer = csv.DictWriter(fh, fieldnames=fields)
+                writer = csv.DictWriter(fh, fieldnames=list(new_rows[0]))
                 writer.writeheader()
             writer.writerows(new_rows)
             fh.flush()

@@ -84,13 +84,17 @@ def make_network(cfg: Config, num_actions: int) -> MuZeroNet:
     )
 
 
+def lr_schedule(cfg: Config) -> optax.Schedule:
+    """lr_init * rate^(step / decay_steps), continuous (muzero-general, SPEC §4.3)."""
+    return optax.exponential_decay(cfg.lr_init, cfg.lr_decay_steps, cfg.lr_decay_rate)
+
+
 def make_optimizer(cfg: Config) -> optax.GradientTransformation:
-    """Adam with coupled L2 (torch ``Adam(weight_decay)``) and lr_init * rate^(step/decay_steps)."""
-    schedule = optax.exponential_decay(cfg.lr_init, cfg.lr_decay_steps, cfg.lr_decay_rate)
+    """Adam with coupled L2 (torch ``Adam(weight_decay)``) and :func:`lr_schedule`."""
     return optax.chain(
         optax.add_decayed_weights(cfg.weight_decay),
         optax.scale_by_adam(b1=0.9, b2=0.999, eps=1e-8),
-        optax.scale_by_learning_rate(schedule),
+        optax.scale_by_learning_rate(lr_schedule(cfg)),
     )
 
 
@@ -277,8 +281,7 @@ def make_train(cfg: Config) -> Trainer:
         priority = jnp.abs(pred_v - tg.value) ** cfg.per_alpha
         do = replay.can_sample(buf) & (ts.train_step < cfg.steps)
         keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(do, a, b), new, old)
-        metrics = dict(metrics, lr=optax.exponential_decay(
-            cfg.lr_init, cfg.lr_decay_steps, cfg.lr_decay_rate)(ts.train_step))
+        metrics = dict(metrics, lr=lr_schedule(cfg)(ts.train_step))
         metrics.update({f"w_{n}": w for n, w in zip("abgd", normalise_weights(weights), strict=True)})
         ts = ts.replace(
             params=keep(params, ts.params), opt_state=keep(opt_state, ts.opt_state),
