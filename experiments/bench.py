@@ -24,6 +24,11 @@ episode is 8 steps, so with 8-step blocks no Cartpole or MiniGrid(6) start is ev
 (``reused_starts`` counts reuses; TicTacToe reuses, but its reset is deterministic anyway).
 "env axis last": ``vmap(..., out_axes=-1)`` keeps each observation component contiguous over
 envs, which XLA's CPU loops handle better for Cartpole (not for the other two).
+"N devices": the same program with the env axis split over ``--host-devices`` XLA CPU devices
+(default one per core, via ``jax_num_cpu_devices``); jit partitions it, results are
+bit-identical, and each device runs its half on its own core. Gymnasium's numpy env uses one
+core, so these rows compare the whole machine against gymnasium; the 1-device rows compare
+one stream of kernels against it.
 
 Times are medians over ``--reps`` repetitions after a warm-up run; compile time
 (``.lower().compile()``) is reported apart and excluded.
@@ -58,6 +63,7 @@ import os
 import platform
 import resource
 import statistics
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -169,15 +175,32 @@ def _jax_program(name: str, num_envs: int, reset_mode: str,
     return jax.jit(run, donate_argnums=0), states
 
 
+def _env_sharding(num_devices: int, axis: int, ndim: int) -> jax.sharding.NamedSharding:
+    """Splits the env axis (``axis`` 0 or -1 of an ``ndim``-d leaf) over ``num_devices``."""
+    mesh = jax.sharding.Mesh(np.asarray(jax.devices()[:num_devices]), ("env",))
+    spec = [None] * ndim
+    spec[axis] = "env"
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(*spec))
+
+
 def bench_jax(name: str, num_envs: int, num_steps: int, reps: int,
-              reset_mode: str = "pool", axis: int = 0) -> dict[str, Any]:
-    """Median env steps/s of ``name`` over ``reps`` runs of ``num_steps`` scan steps."""
+              reset_mode: str = "pool", axis: int = 0, devices: int = 1) -> dict[str, Any]:
+    """Median env steps/s of ``name`` over ``reps`` runs of ``num_steps`` scan steps.
+
+    ``devices > 1``: the same program with the env axis of the states and of the pre-drawn
+    action numbers split over that many (host) devices; jit partitions it (the envs never
+    interact, only the two step counters are summed across devices). Bit-identical results.
+    """
     num_steps = -(-num_steps // REFRESH_EVERY) * REFRESH_EVERY  # whole blocks
     run, states = _jax_program(name, num_envs, reset_mode, axis)
     rng = np.random.default_rng(0)
     # Pre-drawn random numbers for the agent's actions, as gymnasium gets pre-drawn actions.
     shape = (num_steps, num_envs)
     draws = [jnp.asarray(rng.integers(0, 2**16, shape, dtype=np.uint16)) for _ in range(reps + 1)]
+    if devices > 1:
+        states = jax.tree.map(
+            lambda x: jax.device_put(x, _env_sharding(devices, axis, x.ndim)), states)
+        draws = [jax.device_put(d, _env_sharding(devices, -1, 2)) for d in draws]
     key = jax.random.PRNGKey(1)
     t0 = time.perf_counter()
     compiled = run.lower(states, draws[0], key).compile()
@@ -192,8 +215,9 @@ def bench_jax(name: str, num_envs: int, num_steps: int, reps: int,
         counts.append(int(count))
         reused += int(again)
     layout = "" if axis == 0 else ", env axis last"
+    layout += f", {devices} devices" if devices > 1 else ""
     return {"impl": f"jax ({reset_mode} reset{layout})", "env": name, "num_envs": num_envs,
-            "env_axis": axis,
+            "env_axis": axis, "devices": devices,
             "num_steps": num_steps, "reps": reps, "compile_s": compile_s,
             "median_s": statistics.median(times), "env_steps": statistics.median(counts),
             "reused_starts": reused,
@@ -239,12 +263,12 @@ def _peak_rss_mb() -> float:
 
 
 def _table(rows: list[dict[str, Any]]) -> str:
-    head = f"{'env':<10} {'impl':<38} {'N':>6} {'steps/s':>14} {'median s':>9} {'compile s':>9}"
+    head = f"{'env':<10} {'impl':<48} {'N':>6} {'steps/s':>14} {'median s':>9} {'compile s':>9}"
     if not rows:
         return head
     lines = [head, "-" * len(head)]
     for r in rows:
-        lines.append(f"{r['env']:<10} {r['impl']:<38} {r['num_envs']:>6} "
+        lines.append(f"{r['env']:<10} {r['impl']:<48} {r['num_envs']:>6} "
                      f"{r['steps_per_s']:>14,.0f} {r['median_s']:>9.3f} {r['compile_s']:>9.2f}")
     return "\n".join(lines)
 
@@ -260,16 +284,25 @@ def _merge_json(path: str, key: str, value: Any) -> None:
 
 
 def cmd_envs(args: argparse.Namespace) -> None:
+    # Must run before JAX creates its CPU backend: one XLA host device per core, so that the
+    # env axis can be split over the cores (one device = one stream of kernels).
+    jax.config.update("jax_num_cpu_devices", args.host_devices)
+    ndev = len(jax.devices())
     sizes = [1, 64, 1024] if args.quick else [1, 64, 1024, 8192]
     steps = args.steps or (100 if args.quick else 1000)
-    # (env, reset mode, env axis); the env-axis-last layout only helps Cartpole (measured).
-    cases = [("cartpole", "pool", -1), ("cartpole", "pool", 0), ("cartpole", "key", 0),
-             ("minigrid", "pool", 0), ("tictactoe", "pool", 0)]
+    # (env, reset mode, env axis, devices); env axis last only helps Cartpole (measured).
+    cases = [("cartpole", "pool", -1, 1), ("cartpole", "pool", 0, 1), ("cartpole", "key", 0, 1),
+             ("minigrid", "pool", 0, 1), ("tictactoe", "pool", 0, 1)]
+    if ndev > 1:
+        cases += [("cartpole", "pool", -1, ndev), ("minigrid", "pool", 0, ndev),
+                  ("tictactoe", "pool", 0, ndev)]
     rows = []
     print(_table([]))
     for n in sizes:
-        for name, reset_mode, axis in cases:
-            rows.append(bench_jax(name, n, steps, args.reps, reset_mode, axis))
+        for name, reset_mode, axis, devices in cases:
+            if n % devices:
+                continue
+            rows.append(bench_jax(name, n, steps, args.reps, reset_mode, axis, devices))
             print(_table(rows[-1:]).splitlines()[-1], flush=True)
         rows.append(bench_gymnasium(n, steps, args.reps))
         print(_table(rows[-1:]).splitlines()[-1], flush=True)
@@ -286,6 +319,7 @@ def cmd_envs(args: argparse.Namespace) -> None:
     print("\n" + "\n".join(f"{k}: {v:.2f}x" for k, v in summary.items()))
     _merge_json(args.out, "envs", {
         "command": " ".join(["python"] + sys.argv), "machine": _machine(), "num_steps": steps,
+        "host_devices": ndev,
         "counting": "env steps = moves applied to live envs (reset-only steps excluded); "
                     "tictactoe = agent random-legal move + expert reply, both counted",
         "results": rows, "summary": summary,
@@ -483,11 +517,12 @@ def _int_list(text: str) -> list[int]:
 
 
 def cmd_all(args: argparse.Namespace) -> None:
+    """Each section in a fresh process: ``envs`` sets the number of XLA host devices, which
+    must not leak into the others, and each section's peak RSS is its own."""
     common = (["--quick"] if args.quick else []) + ["--out", args.out]
     for name in ("envs", "search", "train"):
         print(f"\n===== {name} =====", flush=True)
-        sub_args = _parser().parse_args([name] + common)
-        SUBCOMMANDS[name][0](sub_args)
+        subprocess.run([sys.executable, __file__, name] + common, check=True)
 
 
 SUBCOMMANDS: dict[str, tuple[Callable[[argparse.Namespace], None], str]] = {
@@ -505,6 +540,9 @@ def _parser() -> argparse.ArgumentParser:
     envs.add_argument("--quick", action="store_true", help="sizes 1, 64, 1024; 100 steps")
     envs.add_argument("--steps", type=int, default=None, help="scan steps per repetition")
     envs.add_argument("--reps", type=int, default=3, help="timed repetitions (median)")
+    envs.add_argument("--host-devices", type=int, default=os.cpu_count() or 1,
+                      help="XLA CPU devices to split the env axis over (default: one per core; "
+                           "1 = single-device rows only)")
     search = sub.add_parser("search", help=SUBCOMMANDS["search"][1])
     search.add_argument("--quick", action="store_true", help="B in 1,20; 5 calls per repetition")
     search.add_argument("--sizes", default=None, help="roots per call B, comma list (1,20,256)")
