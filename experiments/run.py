@@ -13,11 +13,15 @@ import sys
 import time
 from pathlib import Path
 
-RUNNER_KEYS = {"out": "", "print_config": False, "resume": False}
+RUNNER_KEYS = {"out": "", "print_config": False, "resume": False,
+               "coordinator": "", "num_processes": 1, "process_id": 0}
 RUNNER_HELP = {
     "out": "run directory (default runs/<env>-<n>-<variant>-<timestamp>); never overwritten",
     "print_config": "print the resolved config as JSON and exit",
     "resume": "continue the run in out= from its newest checkpoint (same config)",
+    "coordinator": "host:port of process 0 for a run over several processes/hosts (README)",
+    "num_processes": "processes in that run (each runs this command with its process_id)",
+    "process_id": "this process's index, 0..num_processes-1 (0 writes the files)",
 }
 
 
@@ -58,6 +62,10 @@ def main(argv: list[str]) -> int:
     if extras["print_config"]:
         print(json.dumps(config_to_dict(cfg), indent=2))
         return 0
+    if extras["coordinator"] and not extras["out"]:
+        print("error: a run over several processes needs out=<shared run directory>",
+              file=sys.stderr)
+        return 2
     name = f"{cfg.env}-{cfg.n if cfg.env == 'minigrid' else 0}-{cfg.variant}"
     out = Path(extras["out"] or f"runs/{name}-{time.strftime('%Y%m%d-%H%M%S')}")
     if extras["resume"] and not extras["out"]:
@@ -70,12 +78,24 @@ def main(argv: list[str]) -> int:
         print(f"error: out={out} already exists; choose another out= or add resume=true "
               "(nothing was written)", file=sys.stderr)
         return 2
-    out.mkdir(parents=True, exist_ok=True)
+    from offzero.distributed import barrier, initialize, is_primary
+
+    try:
+        initialize(extras["coordinator"], extras["num_processes"], extras["process_id"])
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+    # Every process checked above that out= is free (or resumable); then process 0 creates it.
+    barrier("run.py: out checked")
+    if is_primary():
+        out.mkdir(parents=True, exist_ok=True)
+    barrier("run.py: out created")
 
     from offzero.checkpoint import CheckpointError
     from offzero.experiment import RunError, eta_seconds, run_experiment
 
-    use_bar = sys.stderr.isatty()
+    use_bar = sys.stderr.isatty() and is_primary()
     bar = None
     if use_bar:
         from tqdm import tqdm
@@ -111,6 +131,8 @@ def main(argv: list[str]) -> int:
         return 1
     if bar is not None:
         bar.close()
+    if not is_primary():
+        return 0
     fr = summary["final_return"]
     print(f"final eval return: {fr['mean']:.2f} +- {fr['std']:.2f} over {cfg.seeds} seed(s); "
           f"wall {summary['wall_s']:.0f}s (compile {summary['compile_s']:.0f}s)")

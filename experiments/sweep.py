@@ -15,7 +15,9 @@ import time
 from pathlib import Path
 
 SWEEP_KEYS = {"out": "runs/sweep", "envs": "minigrid", "ns": "6",
-              "variants": "muzero,m0off,m0gb,m0offv,m0all,decay"}
+              "variants": "muzero,m0off,m0gb,m0offv,m0all,decay",
+              # a sweep over several processes/hosts, as run.py (README "Several hosts")
+              "coordinator": "", "num_processes": "1", "process_id": "0"}
 
 
 def main(argv: list[str]) -> int:
@@ -48,16 +50,27 @@ def main(argv: list[str]) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
 
+    from offzero.distributed import barrier, initialize, is_primary
+
+    try:
+        initialize(sweep["coordinator"], int(sweep["num_processes"]), int(sweep["process_id"]))
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     from offzero.experiment import run_experiment
 
     root = Path(sweep["out"])
-    for cfg, variants in cells:
+    for index, (cfg, variants) in enumerate(cells):
         cell = root / f"{cfg.env}-{cfg.n if cfg.env == 'minigrid' else 0}"
-        if (cell / "summary.json").exists():
+        done = (cell / "summary.json").exists()
+        resume = (cell / "checkpoints").exists() and (cell / "config.json").exists()
+        barrier(f"sweep: cell {index} inspected")  # every process decides before any writes
+        if done:
             print(f"[sweep] {cell}: finished, skipped", flush=True)
             continue
-        resume = (cell / "checkpoints").exists() and (cell / "config.json").exists()
-        cell.mkdir(parents=True, exist_ok=True)
+        if is_primary():
+            cell.mkdir(parents=True, exist_ok=True)
+        barrier(f"sweep: cell {index} created")
         start = time.perf_counter()
 
         def progress(p, cell=cell, cfg=cfg):
@@ -65,6 +78,8 @@ def main(argv: list[str]) -> int:
                   f"eval_return={p['eval_return']:.2f} wall={p['wall_s']:.0f}s", flush=True)
 
         summary = run_experiment(cfg, cell, progress, resume=resume, variants=variants)
+        if not is_primary():
+            continue
         finals = {v: f"{s['final_return']['mean']:.2f}±{s['final_return']['std']:.2f}"
                   for v, s in summary["variants"].items()}
         print(f"[sweep] {cell}: {finals} ({time.perf_counter() - start:.0f}s)", flush=True)

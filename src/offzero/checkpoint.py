@@ -37,7 +37,8 @@ class Checkpoints:
             return
         self._manager.save(call, args=ocp.args.StandardSave(state), force=True)
         self._manager.wait_until_finished()
-        (self.directory / "latest.json").write_text(json.dumps({"call": call}))
+        if jax.process_index() == 0:  # every process writes its shards; one writes this note
+            (self.directory / "latest.json").write_text(json.dumps({"call": call}))
 
     def latest(self) -> int | None:
         return self._manager.latest_step()

@@ -7,6 +7,7 @@ through a callback; nothing inside a call syncs with the host.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -22,6 +23,7 @@ import numpy as np
 
 from offzero.checkpoint import Checkpoints
 from offzero.config import Config, base_weights, updates_per_move
+from offzero.distributed import is_primary, multi_process, put_global, to_host
 from offzero.overrides import config_to_dict
 from offzero.train import decay_mask, make_train
 
@@ -80,29 +82,41 @@ def run_experiment(
     keys = jnp.stack([jax.random.PRNGKey(r.seed) for r in runs])
     weights = jnp.asarray([r.weights for r in runs], jnp.float32)
     decay = jnp.asarray([r.decay for r in runs], jnp.float32)
-    keys = shard_runs(cfg, keys)
-    state = shard_runs(cfg, jax.jit(jax.vmap(trainer.init))(keys, weights, decay))
+    sharding = run_sharding(cfg, len(runs))
+    if sharding is None:
+        init = jax.jit(jax.vmap(trainer.init))
+    else:  # every process builds only its own entries
+        keys, weights, decay = put_global((keys, weights, decay), sharding)
+        init = jax.jit(jax.vmap(trainer.init), out_shardings=sharding)
+    state = init(keys, weights, decay)
     checkpoints = Checkpoints(out_dir)
     call, rows = 0, []
     if resume:
         _check_same_config(cfg, out_dir)
         call, state = checkpoints.restore(state)
-        state = shard_runs(cfg, state)
+        if sharding is not None:
+            state = put_global(state, sharding)
         rows = [r for r in _read_rows(out_dir / "metrics.csv") if int(r["eval_index"]) < call]
-    else:
+    elif is_primary():
         (out_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2))
     # No buffer donation: the state of the last completed call must survive a Ctrl-C mid-call.
     run = jax.jit(jax.vmap(trainer.run)).lower(state).compile()
     evaluate = jax.jit(jax.vmap(trainer.evaluate))
     finite = jax.jit(jax.vmap(_all_finite))
+    eval_keys_of = jax.jit(jax.vmap(lambda k, c: jax.random.fold_in(k, 10_000 + c),
+                                    in_axes=(0, None)))
     compile_s = time.perf_counter() - start
     steps_per_call = trainer.moves_per_call * updates_per_move(cfg)
     save_every = max(1, round(cfg.checkpoint_every / steps_per_call))
-    with open(out_dir / "metrics.csv", "w", newline="") as fh:
+    # Only process 0 writes files; the others run the same calls (see offzero.distributed).
+    with (open(out_dir / "metrics.csv", "w", newline="") if is_primary()
+          else contextlib.nullcontext()) as fh:
         writer = None
 
         def write(new_rows):
             nonlocal writer
+            if fh is None:
+                return
             if writer is None:
                 writer = csv.DictWriter(fh, fieldnames=list(new_rows[0]))
                 writer.writeheader()
@@ -114,20 +128,21 @@ def run_experiment(
         try:
             while int(jnp.min(state.train_step)) < cfg.steps:
                 new_state, metrics = run(state)
-                eval_keys = jax.vmap(lambda k, c=call: jax.random.fold_in(k, 10_000 + c))(keys)
-                results = evaluate(new_state, eval_keys)
-                _check_finite(runs, new_state, metrics, finite(new_state.params), checkpoints)
-                new_rows = _rows(runs, new_state, metrics, results, call,
-                                 time.perf_counter() - start)
+                results = evaluate(new_state, eval_keys_of(keys, call))
+                host = to_host(dict(metrics, **results, _ok=finite(new_state.params),
+                                    _train_step=new_state.train_step,
+                                    _env_steps=new_state.env_steps))
+                _check_finite(runs, host, checkpoints)
+                new_rows = _rows(runs, host, call, time.perf_counter() - start)
                 write(new_rows)
                 rows.extend(new_rows)
                 state, call = new_state, call + 1
                 if call % save_every == 0:
                     checkpoints.save(call, state)
-                if progress is not None:
+                if progress is not None and is_primary():
                     progress(dict(
-                        train_step=int(jnp.min(state.train_step)),
-                        env_steps=int(jnp.sum(state.env_steps)),
+                        train_step=int(np.min(host["_train_step"])),
+                        env_steps=int(np.sum(host["_env_steps"])),
                         eval_return=float(np.mean([r["eval_return"] for r in new_rows])),
                         wall_s=time.perf_counter() - start, compile_s=compile_s,
                     ))
@@ -140,40 +155,55 @@ def run_experiment(
     summary = summarise(cfg, rows)
     summary["wall_s"] = time.perf_counter() - start
     summary["compile_s"] = compile_s
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    if is_primary():
+        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
 
-def shard_runs(cfg: Config, tree):
-    """Places the leading (seed x variant) axis of ``tree`` across devices with a 1-D mesh.
+def run_sharding(cfg: Config, size: int) -> jax.sharding.NamedSharding | None:
+    """How the leading (seed x variant) axis of ``size`` entries is split over devices.
 
-    Everything downstream is vmapped over that axis with no cross-entry communication, so jit
-    partitions the whole program by it. One device (the usual CPU case), or an axis that does not
-    divide evenly, leaves the arrays where they are.
+    A 1-D mesh over the first ``cfg.devices`` devices (0 = all; in several processes, always all
+    devices of all processes). Everything downstream is vmapped over that axis with no
+    cross-entry communication, so jit partitions the whole program by it. ``None`` (arrays stay
+    where they are) for one device or, in one process, an axis that does not divide evenly.
     """
     devices = jax.devices()[: cfg.devices or None]
-    size = jax.tree.leaves(tree)[0].shape[0]
+    if multi_process():
+        if cfg.devices not in (0, len(jax.devices())):
+            raise RunError(f"devices={cfg.devices}: a run over {jax.process_count()} processes "
+                           f"uses all {len(jax.devices())} devices; give devices=0")
+        devices = jax.devices()
+        if size % len(devices):
+            raise RunError(f"{size} seeds x variants do not split evenly over the "
+                           f"{len(devices)} devices of {jax.process_count()} processes")
     if len(devices) < 2 or size % len(devices):
-        return tree
+        return None
     mesh = jax.sharding.Mesh(np.asarray(devices), ("runs",))
-    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("runs"))
-    return jax.device_put(tree, sharding)
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("runs"))
+
+
+def shard_runs(cfg: Config, tree):
+    """``tree`` (leading seed x variant axis) placed by :func:`run_sharding`."""
+    sharding = run_sharding(cfg, jax.tree.leaves(tree)[0].shape[0])
+    return tree if sharding is None else put_global(tree, sharding)
 
 
 def _all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
 
 
-def _check_finite(runs: list[Instance], state, metrics: dict, params_ok, checkpoints) -> None:
-    loss_ok = np.isfinite(np.asarray(metrics["loss"]))
-    ok = loss_ok & np.asarray(params_ok)
+def _check_finite(runs: list[Instance], host: dict, checkpoints) -> None:
+    """``host``: the gathered metrics with ``_ok`` (parameters finite) and ``_train_step``."""
+    loss_ok = np.isfinite(np.asarray(host["loss"]))
+    ok = loss_ok & np.asarray(host["_ok"])
     if not ok.all():
         i = int(np.argmin(ok))
         what = "the loss" if not loss_ok[i] else "the parameters"
         last = checkpoints.latest()
         raise RunError(
             f"NaN or inf in {what} of seed {runs[i].seed} (variant {runs[i].variant}) by train step "
-            f"{int(state.train_step[i])}; stopped, the last good checkpoint is "
+            f"{int(host['_train_step'][i])}; stopped, the last good checkpoint is "
             f"{'none' if last is None else checkpoints.directory / str(last)}")
 
 
@@ -200,16 +230,15 @@ def _read_rows(path: Path) -> list[dict]:
     return [{k: conv(k, v) for k, v in r.items()} for r in rows]
 
 
-def _rows(runs: list[Instance], state, metrics: dict, results: dict, call: int,
-          wall: float) -> list[dict]:
-    host = jax.device_get(dict(metrics, **results))
-    steps = jax.device_get(state.train_step)
-    env_steps = jax.device_get(state.env_steps)
+def _rows(runs: list[Instance], host: dict, call: int, wall: float) -> list[dict]:
+    """One CSV row per entry from the gathered metrics (keys starting with ``_`` are not rows)."""
     rows = []
     for i, r in enumerate(runs):
-        row = dict(variant=r.variant, seed=r.seed, eval_index=call, train_step=int(steps[i]),
-                   env_steps=int(env_steps[i]), wall_s=round(wall, 3))
-        row.update({k: float(np.asarray(v)[i]) for k, v in sorted(host.items())})
+        row = dict(variant=r.variant, seed=r.seed, eval_index=call,
+                   train_step=int(host["_train_step"][i]), env_steps=int(host["_env_steps"][i]),
+                   wall_s=round(wall, 3))
+        row.update({k: float(np.asarray(v)[i]) for k, v in sorted(host.items())
+                    if not k.startswith("_")})
         rows.append(row)
     return rows
 

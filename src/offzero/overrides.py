@@ -52,6 +52,11 @@ def _convert(key: str, value: str, default: object):
         if value.lower() in ("false", "0", "no"):
             return False
         raise ConfigError(f"{key}={value!r} is not a boolean; allowed: true, false")
+    if isinstance(default, int):
+        try:
+            return int(value)
+        except ValueError:
+            raise ConfigError(f"{key}={value!r} is not an integer") from None
     return value if value != "" else default
 
 

@@ -1,0 +1,83 @@
+"""Several processes (hosts) training one run: the seed x variant axis over every process's devices.
+
+JAX is multi-controller: every process runs the same Python program, holds the devices of its own
+host, and ``jax.jit`` partitions the vmapped program over the *global* device list. Our program has
+no communication between entries of the seed axis, so each process computes only its own seeds;
+only the few host reads between compiled calls (metrics, counters) gather across processes.
+
+    # on each of P hosts (or P local processes), same command but process_id:
+    python experiments/run.py env=cartpole seeds=10 out=/shared/runs/cp \\
+        coordinator=HOST0:1234 num_processes=P process_id=I
+
+Rules the runner follows: every process calls the same compiled functions in the same order;
+process 0 alone writes ``config.json``, ``metrics.csv`` and ``summary.json``; checkpoints are
+written by all processes together (orbax, each its own shards), so ``out=`` must be on a
+filesystem every process sees. On CPU the cross-process collectives use gloo (jaxlib's default
+when ``jax.distributed`` is initialised on the CPU backend).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import numpy as np
+
+
+def initialize(coordinator: str, num_processes: int = 1, process_id: int = 0) -> None:
+    """Joins the cluster (``jax.distributed.initialize``); call before any JAX computation.
+
+    ``coordinator=""`` is a one-process run (nothing to do). Raises ``ValueError`` with a
+    one-line message for an address without a port or out-of-range counts.
+    """
+    if not coordinator:
+        if num_processes != 1 or process_id != 0:
+            raise ValueError("num_processes/process_id need coordinator=host:port")
+        return
+    host, _, port = coordinator.rpartition(":")
+    if not host or not port.isdigit():
+        raise ValueError(f"coordinator={coordinator!r} must be host:port")
+    if num_processes < 1 or not 0 <= process_id < num_processes:
+        raise ValueError(f"process_id={process_id} is out of range; allowed: 0..{num_processes - 1}"
+                         f" for num_processes={num_processes}")
+    jax.distributed.initialize(coordinator, num_processes, process_id)
+
+
+def is_primary() -> bool:
+    """Whether this process writes the run's files (process 0; always true in one process)."""
+    return jax.process_index() == 0
+
+
+def multi_process() -> bool:
+    return jax.process_count() > 1
+
+
+def to_host(tree: Any) -> Any:
+    """The whole value of every leaf as numpy, on every process (an all-gather across processes)."""
+    if not multi_process():
+        return jax.device_get(tree)
+    from jax.experimental import multihost_utils
+
+    return multihost_utils.process_allgather(tree, tiled=True)
+
+
+def barrier(name: str) -> None:
+    """Waits until every process reaches the barrier ``name`` (a no-op in one process)."""
+    if multi_process():
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices(name)
+
+
+def put_global(tree: Any, sharding: jax.sharding.Sharding) -> Any:
+    """Places ``tree`` with ``sharding``; in several processes, each process supplies its own shards
+    of the (identical on every process) host value. Leaves already placed so are kept."""
+    def put(x):
+        if isinstance(x, jax.Array) and x.sharding == sharding:
+            return x
+        if not multi_process():
+            return jax.device_put(x, sharding)
+        host = np.asarray(x)
+        return jax.make_array_from_callback(host.shape, sharding, lambda index: host[index])
+
+    return jax.tree.map(put, tree)
