@@ -1,7 +1,8 @@
-"""Benchmarks. ``python experiments/bench.py {envs,search,train,all} [--quick] [--out bench.json]``.
+"""Benchmarks. ``python experiments/bench.py {envs,search,train,run,all} [--quick] [--out bench.json]``.
 
 Subcommands (one function each, registered in ``SUBCOMMANDS``; each merges its own key into the
-JSON file, other keys are kept; ``all`` runs envs, search, train in that order):
+JSON file, other keys are kept; ``all`` runs envs, search, train, run in that order, each in a
+fresh process):
 
 * ``envs``: env steps per second of the JAX envs under ``jit(vmap(...))`` + ``lax.scan`` with
   ``AutoReset`` (so envs keep running), and of gymnasium's numpy-vectorised CartPole-v1
@@ -52,6 +53,11 @@ Times are medians over ``--reps`` repetitions after a warm-up run; compile time
   the process's ``ru_maxrss`` after each game (cumulative over everything run before).
   ``vs_muzero_general`` compares the aggregate train steps/s (10 seeds) to muzero-general's
   measured figures on this machine (``MUZERO_GENERAL_TRAIN_STEPS_PER_S``).
+
+* ``run``: ``experiments/run.py`` itself, as a user runs it, in a fresh process per game (10 seeds,
+  ``--steps`` train steps): seconds from process start to the first progress line with a train
+  step (an upper bound on "start to first train step"; compile included), wall time, and the
+  child's peak RSS (``ru_maxrss`` from ``wait4``), against muzero-general's 21 s and ~3.5 GB.
 """
 
 from __future__ import annotations
@@ -512,6 +518,74 @@ def cmd_train(args: argparse.Namespace) -> None:
     print(f"wrote {args.out} (key 'train')")
 
 
+# ---------------------------------------------------------------------------- run
+RUN_PY = os.path.join(os.path.dirname(os.path.abspath(__file__)), "run.py")
+# muzero-general on this machine (paper settings, one run): seconds from start to its first
+# train step, and its memory (all its processes together).
+MUZERO_GENERAL_FIRST_STEP_S = 21.0
+MUZERO_GENERAL_MEMORY_MB = 3500.0
+
+
+def bench_run(game: str, seeds: int, steps: int, extra: list[str]) -> dict[str, Any]:
+    """``run.py env=game seeds=S steps=...`` as a user runs it, in a fresh process (cold
+    compilation cache): seconds from process start to the first progress line showing a train
+    step (an upper bound: the line comes at the end of the first compiled call), total wall time,
+    and the child's peak RSS (``ru_maxrss`` of the waited-for process)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, RUN_PY, f"env={game}", f"seeds={seeds}", f"steps={steps}",
+               f"out={os.path.join(tmp, 'run')}", *extra]
+        env = dict(os.environ, JAX_COMPILATION_CACHE_DIR="")  # no warm cache from earlier runs
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                env=env)
+        first_step_s, lines = None, []
+        for line in proc.stdout:
+            lines.append(line)
+            if first_step_s is None and "train_step=" in line and not line.split(
+                    "train_step=")[1].startswith("0/"):
+                first_step_s = time.perf_counter() - t0
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - t0
+        if status != 0:
+            raise SystemExit(f"{' '.join(cmd)} failed:\n{''.join(lines[-20:])}")
+    peak_mb = usage.ru_maxrss / 1024
+    return {"game": game, "seeds": seeds, "steps": steps, "extra": extra,
+            "command": " ".join(["python", "experiments/run.py"] + cmd[2:-1 - len(extra)] + extra),
+            "first_train_step_s": first_step_s, "wall_s": wall, "peak_rss_mb": peak_mb,
+            "first_step_vs_muzero_general": first_step_s / MUZERO_GENERAL_FIRST_STEP_S,
+            "memory_vs_muzero_general": peak_mb / MUZERO_GENERAL_MEMORY_MB}
+
+
+def cmd_run(args: argparse.Namespace) -> None:
+    games = args.games.split(",") if args.games else (
+        ["minigrid"] if args.quick else ["cartpole", "minigrid", "tictactoe"])
+    steps = args.steps or (200 if args.quick else 1000)
+    rows = []
+    head = (f"{'game':<10} {'seeds':>5} {'steps':>6} {'first step s':>12} {'wall s':>8} "
+            f"{'peak RSS MB':>11}")
+    print(head + "\n" + "-" * len(head), flush=True)
+    for game in games:
+        for variant in args.variants.split(","):
+            extra = [f"variant={variant}"] + (["n=6"] if game == "minigrid" else [])
+            r = bench_run(game, args.seeds, steps, extra)
+            rows.append(r)
+            print(f"{game + ' ' + variant:<10} {r['seeds']:>5} {steps:>6} "
+                  f"{r['first_train_step_s']:>12.1f} {r['wall_s']:>8.1f} "
+                  f"{r['peak_rss_mb']:>11,.0f}", flush=True)
+    print(f"muzero-general on this machine: first train step after {MUZERO_GENERAL_FIRST_STEP_S:.0f} s,"
+          f" ~{MUZERO_GENERAL_MEMORY_MB:,.0f} MB")
+    _merge_json(args.out, "run", {
+        "command": " ".join(["python"] + sys.argv), "machine": _machine(),
+        "what": "experiments/run.py in a fresh process: time to the first progress line with a "
+                "train step > 0 (upper bound), wall, peak RSS of the child process",
+        "muzero_general_first_step_s": MUZERO_GENERAL_FIRST_STEP_S,
+        "muzero_general_memory_mb": MUZERO_GENERAL_MEMORY_MB, "results": rows,
+    })
+    print(f"wrote {args.out} (key 'run')")
+
+
 def _int_list(text: str) -> list[int]:
     return [int(x) for x in text.split(",") if x.strip()]
 
@@ -520,7 +594,7 @@ def cmd_all(args: argparse.Namespace) -> None:
     """Each section in a fresh process: ``envs`` sets the number of XLA host devices, which
     must not leak into the others, and each section's peak RSS is its own."""
     common = (["--quick"] if args.quick else []) + ["--out", args.out]
-    for name in ("envs", "search", "train"):
+    for name in ("envs", "search", "train", "run"):
         print(f"\n===== {name} =====", flush=True)
         subprocess.run([sys.executable, __file__, name] + common, check=True)
 
@@ -529,7 +603,8 @@ SUBCOMMANDS: dict[str, tuple[Callable[[argparse.Namespace], None], str]] = {
     "envs": (cmd_envs, "env steps/s: JAX envs vs gymnasium's vectorised CartPole"),
     "search": (cmd_search, "searches/s of the compiled search at 5/25/50 simulations"),
     "train": (cmd_train, "train/env steps/s of the vmapped training loop per game and variant"),
-    "all": (cmd_all, "envs, search, train in order"),
+    "run": (cmd_run, "run.py as a user runs it: time to first train step, wall, peak RSS"),
+    "all": (cmd_all, "envs, search, train, run in order"),
 }
 
 
@@ -558,9 +633,15 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--eval-every", type=int, default=None,
                        help="train steps per call (300)")
     train.add_argument("--calls", type=int, default=None, help="timed calls (median; 5)")
+    run = sub.add_parser("run", help=SUBCOMMANDS["run"][1])
+    run.add_argument("--quick", action="store_true", help="minigrid only, 200 steps")
+    run.add_argument("--games", default=None, help="comma list of cartpole,minigrid,tictactoe")
+    run.add_argument("--variants", default="muzero", help="comma list of variants")
+    run.add_argument("--seeds", type=int, default=10, help="seeds per run (10)")
+    run.add_argument("--steps", type=int, default=None, help="train steps per run (1000)")
     every = sub.add_parser("all", help=SUBCOMMANDS["all"][1])
     every.add_argument("--quick", action="store_true", help="--quick for every section")
-    for p in (envs, search, train, every):
+    for p in (envs, search, train, run, every):
         p.add_argument("--out", default="bench.json",
                        help="JSON file; the section's key is replaced, other keys kept")
     return parser
