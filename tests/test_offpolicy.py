@@ -407,3 +407,38 @@ def test_extras_round_trip():
     back = from_extras(ex)
     for name in OffPolicyTargets._fields:
         np.testing.assert_array_equal(getattr(back, name), getattr(t, name))
+
+
+@pytest.mark.parametrize("clone", ["before", "after"])
+def test_self_play_clones_the_configured_state(clone):
+    """The stored simulated rewards are the greedy actions replayed from s_t ("before") or from
+    s_t+1 ("after", the paper's Algorithm 2 as written). Four MiniGrid(3) envs one step from the
+    goal, so the two choices give different rewards whenever the real move reaches the goal."""
+    from offzero.config import Config, resolve
+    from offzero.train import make_train
+
+    cfg = resolve(Config(env="minigrid", n=3, variant="m0off", num_envs=4, buffer_size=8,
+                         batch_size=4, seeds=1, offpolicy_clone=clone))
+    trainer = make_train(cfg)
+    env = trainer.env
+    ts = trainer.init(jax.random.PRNGKey(0))
+    near = jax.vmap(lambda _: env.step(env.reset(jax.random.PRNGKey(0)), jnp.int32(1)))(
+        jnp.arange(4))  # position (0, 1)
+    near = near.replace(inner=jnp.tile(jnp.array([2, 1], jnp.int32), (4, 1)),
+                        observation=jax.vmap(env._observe)(jnp.tile(jnp.array([2, 1]), (4, 1))))
+    ts = ts.replace(env_state=near)
+    new, _ = jax.jit(trainer.self_play_move)(ts, jax.random.PRNGKey(3))
+    buf = new.buffer
+    differ = 0
+    for e in range(4):
+        slot = int(ts.slots[e])
+        t = int(near.step_count[e])
+        ex = {k: np.asarray(v[slot, t]) for k, v in buf.extras.items()}
+        real = jax.tree.map(lambda x, e=e: x[e], near)
+        after = env.step(real, jnp.int32(buf.actions[slot, t]))
+        live = ex["sim_mask"][1:]
+        raw = {name: np.asarray(clone_rollout(env, start, jnp.asarray(ex["sim_actions"][1:]))[0])
+               for name, start in (("before", real), ("after", after))}
+        np.testing.assert_allclose(ex["sim_reward"][1:], np.where(live, raw[clone], 0.0))
+        differ += not np.allclose(raw["before"], raw["after"])
+    assert differ > 0  # the test can tell the two choices apart

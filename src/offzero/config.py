@@ -83,6 +83,7 @@ class Config:
     extension_simulations: int | None = None  # budget per extra search at a short path's leaf
     offpolicy: bool | None = None  # build the simulated targets (None: iff gamma or delta > 0)
     offpolicy_bootstrap: str = "tree"  # tree | network: value used at the end of a greedy path
+    offpolicy_clone: str = "before"  # before (s_t, SPEC 7.4) | after (s_t+1: paper's listing, off by one)
     # Evaluation.
     eval_every: int | None = None  # train steps between evaluations
     eval_episodes: int | None = None  # test games per seed and evaluation
@@ -195,6 +196,8 @@ def _validate(c: Config) -> None:
            f"root_selection={c.root_selection!r} is unknown; allowed: mctx, muzero_general")
     _check(c.offpolicy_bootstrap in ("tree", "network"),
            f"offpolicy_bootstrap={c.offpolicy_bootstrap!r} is unknown; allowed: tree, network")
+    _check(c.offpolicy_clone in ("before", "after"),
+           f"offpolicy_clone={c.offpolicy_clone!r} is unknown; allowed: before, after")
     _check(c.opponent in ("expert", "random", "minimax"),
            f"opponent={c.opponent!r} is unknown; allowed: expert, random, minimax")
     _check(len(c.temperatures) == len(c.temperature_fractions) + 1,

@@ -207,7 +207,10 @@ def make_train(cfg: Config) -> Trainer:
         visits = tree.children_visits[:, mctx.Tree.ROOT_INDEX]
         action = select_action(k_act, visits, temperature_at(cfg, ts.train_step))
         nxt = v_step(state, action)
-        extras, stats = (simulated_targets(ts.params, k_sim, tree, state) if uses_offpolicy
+        # The clone starts from s_t (before the real action, SPEC §7.4), or from s_t+1 as the
+        # paper's Algorithm 2 is written (off by one step; kept to reproduce its results).
+        clone = state if cfg.offpolicy_clone == "before" else nxt
+        extras, stats = (simulated_targets(ts.params, k_sim, tree, clone) if uses_offpolicy
                          else (None, {}))
         buf = replay.write_step(
             ts.buffer, ts.slots, state.step_count, jnp.ones((E,), bool), state.observation,
