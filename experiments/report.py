@@ -12,11 +12,14 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+
+from offzero.config import Config
 
 # Paper Table 1 (SPEC §6.8): final reward mean ± spread; TicTacToe: (muzero, opponent) reward.
 PAPER = {
@@ -55,18 +58,43 @@ def bootstrap_ci(x: np.ndarray, stat=iqm, reps: int = 2000, seed: int = 0) -> tu
     return float(lo), float(hi)
 
 
+# Config keys that differ between the runs of one table row by design (the row's variant and its
+# seeds) or that do not change results; any other key that differs splits the row.
+PER_RUN_KEYS = {"variant", "seeds", "seed", "alpha", "beta", "gamma", "delta", "offpolicy",
+                "devices", "checkpoint_every"}
+
+
 def load(run_dirs: list[Path]) -> dict:
-    """(game key, variant) -> {seed: [rows in eval order]}; game key is e.g. 'minigrid-6'."""
+    """(game key, variant, setting) -> {(run, seed): [rows in eval order]}.
+
+    The game key is e.g. 'minigrid-6'. ``setting`` is "" unless runs of the same game differ in a
+    config key outside ``PER_RUN_KEYS`` (e.g. ``offpolicy_clone``): then it names those keys'
+    values (``"offpolicy_clone=after"``), so differently configured runs never share a row.
+    """
+    # A key missing from an older run's config.json takes its Config default (keys added later).
+    defaults = {f.name: f.default for f in dataclasses.fields(Config)
+                if f.default is not dataclasses.MISSING and not f.name.startswith("_")}
+    configs = {d: {**defaults, **json.loads((d / "config.json").read_text())} for d in run_dirs}
+    game_of = {d: c["env"] + (f"-{c['n']}" if c["env"] == "minigrid" else "")
+               for d, c in configs.items()}
+    setting = {}
+    for d, cfg in configs.items():
+        peers = [configs[e] for e in run_dirs if game_of[e] == game_of[d]]
+        keys = sorted({k for c in peers for k in c} - PER_RUN_KEYS)
+        varying = [k for k in keys if len({json.dumps(c.get(k)) for c in peers}) > 1]
+        setting[d] = ", ".join(f"{k}={cfg.get(k)}" for k in varying)
     groups: dict = defaultdict(lambda: defaultdict(list))
     for d in run_dirs:
-        cfg = json.loads((d / "config.json").read_text())
-        game = cfg["env"] + (f"-{cfg['n']}" if cfg["env"] == "minigrid" else "")
         with open(d / "metrics.csv", newline="") as fh:
             for r in csv.DictReader(fh):
-                variant = r.get("variant") or cfg["variant"]
-                groups[(game, variant)][(str(d), int(r["seed"]))].append(
+                variant = r.get("variant") or configs[d]["variant"]
+                groups[(game_of[d], variant, setting[d])][(str(d), int(r["seed"]))].append(
                     {k: (v if k == "variant" else float(v)) for k, v in r.items()})
     return groups
+
+
+def label(variant: str, setting: str) -> str:
+    return variant if not setting else f"{variant} [{setting}]"
 
 
 def curves(seed_rows: dict, key: str = "eval_return"):
@@ -79,10 +107,11 @@ def curves(seed_rows: dict, key: str = "eval_return"):
 
 def summarise(groups: dict) -> list[dict]:
     table = []
-    for (game, variant), seed_rows in sorted(groups.items()):
+    for (game, variant, setting), seed_rows in sorted(groups.items()):
         finals = np.array([rows[-1]["eval_return"] for rows in seed_rows.values()])
         lo, hi = bootstrap_ci(finals)
-        row = dict(game=game, variant=variant, seeds=len(finals), mean=float(finals.mean()),
+        row = dict(game=game, variant=variant, setting=setting, seeds=len(finals),
+                   mean=float(finals.mean()),
                    std=float(finals.std()), iqm=iqm(finals), ci=(lo, hi))
         paper = PAPER.get(game, {}).get(variant)
         row["paper"] = paper
@@ -110,7 +139,8 @@ def markdown(table: list[dict]) -> str:
             extra = (f"steps until solved (195): {r['solved']} "
                      f"(paper {PAPER_STEPS_UNTIL_SOLVED.get(r['variant'], 'not solved')})")
         lines.append(
-            f"| {r['game']} | {r['variant']} | {r['seeds']} | {r['mean']:.2f} ± {r['std']:.2f} | "
+            f"| {r['game']} | {label(r['variant'], r['setting'])} | {r['seeds']} | "
+            f"{r['mean']:.2f} ± {r['std']:.2f} | "
             f"{r['iqm']:.2f} [{r['ci'][0]:.2f}, {r['ci'][1]:.2f}] | {paper} | {diff} | {extra} |")
     return "\n".join(lines) + "\n"
 
@@ -122,13 +152,13 @@ def figures(groups: dict, out: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     written = []
-    for game in sorted({g for g, _ in groups}):
+    for game in sorted({g for g, _, _ in groups}):
         fig, ax = plt.subplots(figsize=(6, 4))
-        for (g, variant), seed_rows in sorted(groups.items()):
+        for (g, variant, setting), seed_rows in sorted(groups.items()):
             if g != game:
                 continue
             steps, mean, lo, hi = curves(seed_rows)
-            ax.plot(steps, mean, label=variant)
+            ax.plot(steps, mean, label=label(variant, setting))
             ax.fill_between(steps, lo, hi, alpha=0.2)
         ax.set_xlabel("training step")
         ax.set_ylabel("test return (mean, min-max band over seeds)")

@@ -13,9 +13,9 @@ report = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(report)
 
 
-def _write_run(d: Path, env: str, variant: str, curves_by_seed: dict, n=None):
+def _write_run(d: Path, env: str, variant: str, curves_by_seed: dict, n=None, **config):
     d.mkdir(parents=True)
-    (d / "config.json").write_text(json.dumps(dict(env=env, n=n, variant=variant)))
+    (d / "config.json").write_text(json.dumps(dict(env=env, n=n, variant=variant, **config)))
     with open(d / "metrics.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=["variant", "seed", "eval_index", "train_step",
                                            "eval_return", "opponent_reward"])
@@ -50,3 +50,18 @@ def test_report_table_and_figures(tmp_path):
     assert "| minigrid-6 | decay | 2 | 9.00 ± 1.00 |" in text and "| -0.18 |" in text
     for name in ("curves-cartpole.png", "curves-cartpole.svg", "curves-minigrid-6.png"):
         assert (out / name).stat().st_size > 1000
+
+
+def test_differently_configured_runs_get_separate_rows(tmp_path):
+    """Runs of one game and variant that differ in a setting are never averaged together."""
+    common = dict(seeds=2, offpolicy_clone="before")
+    _write_run(tmp_path / "a", "minigrid", "m0off", {0: [0, 10], 1: [0, 6]}, n=3, **common)
+    _write_run(tmp_path / "b", "minigrid", "m0off", {0: [0, 0], 1: [0, 2]}, n=3,
+               **dict(common, offpolicy_clone="after"))
+    _write_run(tmp_path / "c", "minigrid", "muzero", {0: [5, 10]}, n=3,
+               seeds=1)  # seeds differ by design: no split; a missing key takes its default
+    assert report.main([str(tmp_path / d) for d in "abc"]) == 0
+    text = (tmp_path / "a" / "report" / "report.md").read_text()
+    assert "| minigrid-3 | m0off [offpolicy_clone=before] | 2 | 8.00 ± 2.00 |" in text
+    assert "| minigrid-3 | m0off [offpolicy_clone=after] | 2 | 1.00 ± 1.00 |" in text
+    assert "| minigrid-3 | muzero [offpolicy_clone=before] | 1 | 10.00 ± 0.00 |" in text
