@@ -44,7 +44,9 @@ Times are medians over ``--reps`` repetitions after a warm-up run; compile time
   preset (cartpole, minigrid n=6, tictactoe) and variant (muzero: on-policy targets only;
   m0offv: plus the off-policy greedy-path value targets, which cost a greedy path, extension
   searches, a cloned-env replay per move and a second unroll per train step), at several seed
-  counts. ``steps`` is 10**6 so training never stops; ``eval_every`` sets the train steps per
+  counts (default 1, 4, 10, 32) and, with ``--num-envs``, numbers of parallel self-play games per
+  seed (the train steps per move follow, so the paper's ratio holds). ``steps`` is 10**6 so
+  training never stops; ``eval_every`` sets the train steps per
   call (``moves_per_call * train_ratio * num_envs``). Warm-up calls run until every seed has
   trained (the buffer holds a finished game), then ``--calls`` timed calls; train and env steps
   are the counters' increments (``TrainState.train_step`` / ``env_steps``), so steps skipped
@@ -405,10 +407,14 @@ def cmd_search(args: argparse.Namespace) -> None:
 
 # ---------------------------------------------------------------------------- train
 def bench_train(game: str, variant: str, seeds: int, eval_every: int, calls: int,
-                max_warmup_calls: int = 50) -> dict[str, Any]:
-    """Compile time and steady-state speed of ``jit(vmap(trainer.run))`` for one setting."""
+                max_warmup_calls: int = 50, num_envs: int | None = None) -> dict[str, Any]:
+    """Compile time and steady-state speed of ``jit(vmap(trainer.run))`` for one setting.
+
+    ``num_envs`` (default: the preset's) sets the parallel self-play games per seed; the train
+    steps per move follow it (``train_ratio * num_envs``), so the ratio stays the paper's."""
     cfg = resolve(Config(env=game, variant=variant, seeds=seeds, steps=10**6,
-                         eval_every=eval_every, **({"n": 6} if game == "minigrid" else {})))
+                         eval_every=eval_every, num_envs=num_envs,
+                         **({"n": 6} if game == "minigrid" else {})))
     trainer = make_train(cfg)
     state = jax.jit(jax.vmap(trainer.init))(seed_keys(cfg))
     t0 = time.perf_counter()
@@ -449,12 +455,13 @@ def bench_train(game: str, variant: str, seeds: int, eval_every: int, calls: int
 
 
 def _train_table(rows: list[dict[str, Any]]) -> str:
-    head = (f"{'game':<10} {'variant':<7} {'seeds':>5} {'steps/s/seed':>12} {'steps/s agg':>11} "
+    head = (f"{'game':<10} {'variant':<7} {'seeds':>5} {'envs':>4} {'steps/s/seed':>12} "
+            f"{'steps/s agg':>11} "
             f"{'env st/s agg':>12} {'s/1k steps':>10} {'vs mzg':>7} {'compile s':>9}")
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(
-            f"{r['game']:<10} {r['variant']:<7} {r['seeds']:>5} "
+            f"{r['game']:<10} {r['variant']:<7} {r['seeds']:>5} {r['num_envs']:>4} "
             f"{r['train_steps_per_s_per_seed']:>12.1f} {r['train_steps_per_s_aggregate']:>11.1f} "
             f"{r['env_steps_per_s_aggregate']:>12.1f} {r['wall_s_per_1k_train_steps']:>10.2f} "
             f"{r['vs_muzero_general']:>6.2f}x {r['compile_s']:>9.1f}")
@@ -465,7 +472,7 @@ def cmd_train(args: argparse.Namespace) -> None:
     games = args.games.split(",") if args.games else (
         ["cartpole"] if args.quick else ["cartpole", "minigrid", "tictactoe"])
     variants = args.variants.split(",")
-    seeds_list = _int_list(args.seeds) if args.seeds else ([1, 4] if args.quick else [1, 10])
+    seeds_list = _int_list(args.seeds) if args.seeds else ([1, 4] if args.quick else [1, 4, 10, 32])
     eval_every = args.eval_every or (60 if args.quick else 300)
     calls = args.calls or (3 if args.quick else 5)
     for g in games:
@@ -474,13 +481,17 @@ def cmd_train(args: argparse.Namespace) -> None:
     machine = _machine()
     rows, rss, summary = [], {}, {}
     print(_train_table([]).splitlines()[0])
+    envs_list = _int_list(args.num_envs) if args.num_envs else [None]
     for game in games:
         for variant in variants:
             for seeds in seeds_list:
-                rows.append(bench_train(game, variant, seeds, eval_every, calls))
-                print(_train_table(rows[-1:]).splitlines()[-1], flush=True)
-            by_seeds = {r["seeds"]: r for r in rows
-                        if r["env"] == game and r["variant"] == variant}
+                for num_envs in envs_list:
+                    rows.append(bench_train(game, variant, seeds, eval_every, calls,
+                                            num_envs=num_envs))
+                    print(_train_table(rows[-1:]).splitlines()[-1], flush=True)
+            preset_envs = resolve(Config(env=game)).num_envs
+            by_seeds = {r["seeds"]: r for r in rows if r["env"] == game
+                        and r["variant"] == variant and r["num_envs"] == preset_envs}
             one, ten = by_seeds.get(1), by_seeds.get(10)
             summary[f"{rows[-1]['game']} {variant}"] = {
                 "vs_muzero_general": ten["vs_muzero_general"] if ten else None,
@@ -627,9 +638,11 @@ def _parser() -> argparse.ArgumentParser:
     train = sub.add_parser("train", help=SUBCOMMANDS["train"][1])
     train.add_argument("--quick", action="store_true",
                        help="cartpole only, seeds 1,4, 60 train steps per call, 3 timed calls")
-    train.add_argument("--seeds", default=None, help="seed counts, comma list (1,10)")
+    train.add_argument("--seeds", default=None, help="seed counts, comma list (1,4,10,32)")
     train.add_argument("--games", default=None, help="comma list of cartpole,minigrid,tictactoe")
     train.add_argument("--variants", default="muzero,m0offv", help="comma list of variants")
+    train.add_argument("--num-envs", default=None,
+                       help="parallel self-play games per seed, comma list (default: preset)")
     train.add_argument("--eval-every", type=int, default=None,
                        help="train steps per call (300)")
     train.add_argument("--calls", type=int, default=None, help="timed calls (median; 5)")
