@@ -56,10 +56,13 @@ Times are medians over ``--reps`` repetitions after a warm-up run; compile time
   ``vs_muzero_general`` compares the aggregate train steps/s (10 seeds) to muzero-general's
   measured figures on this machine (``MUZERO_GENERAL_TRAIN_STEPS_PER_S``).
 
-* ``run``: ``experiments/run.py`` itself, as a user runs it, in a fresh process per game (10 seeds,
-  ``--steps`` train steps): seconds from process start to the first progress line with a train
-  step (an upper bound on "start to first train step"; compile included), wall time, and the
-  child's peak RSS (``ru_maxrss`` from ``wait4``), against muzero-general's 21 s and ~3.5 GB.
+* ``run``: ``experiments/run.py`` itself, as a user runs it, in fresh processes per game (10 seeds):
+  seconds from process start to the "compiled" line (every program compiled: the next call's
+  first move trains as soon as a game has finished, i.e. within a few dozen moves) and to the
+  first progress line with a train step (the end of the first call: an upper bound) of the
+  paper's full-length run (the child is stopped there), then a whole run of ``--steps`` train
+  steps for its wall time and peak RSS (``ru_maxrss`` from ``wait4``), against muzero-general's
+  21 s and ~3.5 GB.
 """
 
 from __future__ import annotations
@@ -537,34 +540,45 @@ MUZERO_GENERAL_FIRST_STEP_S = 21.0
 MUZERO_GENERAL_MEMORY_MB = 3500.0
 
 
-def bench_run(game: str, seeds: int, steps: int, extra: list[str]) -> dict[str, Any]:
+def bench_run(game: str, seeds: int, steps: int | None, extra: list[str],
+              stop_at_first_step: bool = False) -> dict[str, Any]:
     """``run.py env=game seeds=S steps=...`` as a user runs it, in a fresh process (cold
     compilation cache): seconds from process start to the first progress line showing a train
     step (an upper bound: the line comes at the end of the first compiled call), total wall time,
-    and the child's peak RSS (``ru_maxrss`` of the waited-for process)."""
+    and the child's peak RSS (``ru_maxrss`` of the waited-for process). ``steps=None``: the
+    paper's; ``stop_at_first_step``: the child is stopped after the first train step (for the
+    start-up time of a full-length run, whose first call is as long as the paper's schedule
+    makes it)."""
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, RUN_PY, f"env={game}", f"seeds={seeds}", f"steps={steps}",
-               f"out={os.path.join(tmp, 'run')}", *extra]
+        cmd = [sys.executable, RUN_PY, f"env={game}", f"seeds={seeds}",
+               *([f"steps={steps}"] if steps else []), f"out={os.path.join(tmp, 'run')}", *extra]
         env = dict(os.environ, JAX_COMPILATION_CACHE_DIR="")  # no warm cache from earlier runs
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                 env=env)
-        first_step_s, lines = None, []
+        first_step_s, compiled_s, lines = None, None, []
         for line in proc.stdout:
             lines.append(line)
+            if compiled_s is None and "] compiled in " in line:
+                compiled_s = time.perf_counter() - t0
             if first_step_s is None and "train_step=" in line and not line.split(
                     "train_step=")[1].startswith("0/"):
                 first_step_s = time.perf_counter() - t0
+                if stop_at_first_step:
+                    proc.kill()
+                    break
         _, status, usage = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - t0
-        if status != 0:
+        if status != 0 and not stop_at_first_step:
             raise SystemExit(f"{' '.join(cmd)} failed:\n{''.join(lines[-20:])}")
     peak_mb = usage.ru_maxrss / 1024
     return {"game": game, "seeds": seeds, "steps": steps, "extra": extra,
+            "stopped_at_first_step": stop_at_first_step,
             "command": " ".join(["python", "experiments/run.py"] + cmd[2:-1 - len(extra)] + extra),
-            "first_train_step_s": first_step_s, "wall_s": wall, "peak_rss_mb": peak_mb,
+            "first_train_step_s": first_step_s, "compiled_s": compiled_s,
+            "wall_s": wall, "peak_rss_mb": peak_mb,
             "first_step_vs_muzero_general": first_step_s / MUZERO_GENERAL_FIRST_STEP_S,
             "memory_vs_muzero_general": peak_mb / MUZERO_GENERAL_MEMORY_MB}
 
@@ -572,25 +586,32 @@ def bench_run(game: str, seeds: int, steps: int, extra: list[str]) -> dict[str, 
 def cmd_run(args: argparse.Namespace) -> None:
     games = args.games.split(",") if args.games else (
         ["minigrid"] if args.quick else ["cartpole", "minigrid", "tictactoe"])
-    steps = args.steps or (200 if args.quick else 1000)
+    steps = args.steps or (100 if args.quick else 200)
     rows = []
-    head = (f"{'game':<10} {'seeds':>5} {'steps':>6} {'first step s':>12} {'wall s':>8} "
-            f"{'peak RSS MB':>11}")
+    head = (f"{'game':<16} {'seeds':>5} {'steps':>6} {'compiled s':>10} {'1st call s':>10} "
+            f"{'wall s':>8} {'peak RSS MB':>11}")
     print(head + "\n" + "-" * len(head), flush=True)
     for game in games:
         for variant in args.variants.split(","):
             extra = [f"variant={variant}"] + (["n=6"] if game == "minigrid" else [])
+            # start-up of the paper's full-length run (stopped there), then a short whole run
+            start = bench_run(game, args.seeds, None, extra, stop_at_first_step=True)
             r = bench_run(game, args.seeds, steps, extra)
+            r["first_train_step_s_short_run"] = r["first_train_step_s"]
+            r["first_train_step_s"] = start["first_train_step_s"]
+            r["compiled_s"] = start["compiled_s"]
+            r["first_step_vs_muzero_general"] = start["first_step_vs_muzero_general"]
             rows.append(r)
-            print(f"{game + ' ' + variant:<10} {r['seeds']:>5} {steps:>6} "
-                  f"{r['first_train_step_s']:>12.1f} {r['wall_s']:>8.1f} "
+            print(f"{game + ' ' + variant:<16} {r['seeds']:>5} {steps:>6} {r['compiled_s']:>10.1f} "
+                  f"{r['first_train_step_s']:>10.1f} {r['wall_s']:>8.1f} "
                   f"{r['peak_rss_mb']:>11,.0f}", flush=True)
     print(f"muzero-general on this machine: first train step after {MUZERO_GENERAL_FIRST_STEP_S:.0f} s,"
           f" ~{MUZERO_GENERAL_MEMORY_MB:,.0f} MB")
     _merge_json(args.out, "run", {
         "command": " ".join(["python"] + sys.argv), "machine": _machine(),
         "what": "experiments/run.py in a fresh process: time to the first progress line with a "
-                "train step > 0 (upper bound), wall, peak RSS of the child process",
+                "train step > 0 (upper bound) of the paper's full-length run (stopped there); "
+                "wall and peak RSS of a whole run of `steps` train steps",
         "muzero_general_first_step_s": MUZERO_GENERAL_FIRST_STEP_S,
         "muzero_general_memory_mb": MUZERO_GENERAL_MEMORY_MB, "results": rows,
     })
@@ -647,11 +668,11 @@ def _parser() -> argparse.ArgumentParser:
                        help="train steps per call (300)")
     train.add_argument("--calls", type=int, default=None, help="timed calls (median; 5)")
     run = sub.add_parser("run", help=SUBCOMMANDS["run"][1])
-    run.add_argument("--quick", action="store_true", help="minigrid only, 200 steps")
+    run.add_argument("--quick", action="store_true", help="minigrid only, 100 steps")
     run.add_argument("--games", default=None, help="comma list of cartpole,minigrid,tictactoe")
     run.add_argument("--variants", default="muzero", help="comma list of variants")
     run.add_argument("--seeds", type=int, default=10, help="seeds per run (10)")
-    run.add_argument("--steps", type=int, default=None, help="train steps per run (1000)")
+    run.add_argument("--steps", type=int, default=None, help="train steps of the whole run (200)")
     every = sub.add_parser("all", help=SUBCOMMANDS["all"][1])
     every.add_argument("--quick", action="store_true", help="--quick for every section")
     for p in (envs, search, train, run, every):

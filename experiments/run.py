@@ -103,6 +103,13 @@ def main(argv: list[str]) -> int:
         bar = tqdm(total=cfg.steps, unit="step", desc=name)
 
     def progress(p: dict) -> None:
+        if p.get("compiled"):  # once, when every program is compiled and training starts
+            message = f"[{name}] compiled in {p['compile_s']:.1f}s; training"
+            if bar is None:
+                print(message, flush=True)
+            else:
+                bar.write(message)
+            return
         rate = p["train_step"] / max(p["wall_s"] - p["compile_s"], 1e-9)
         if bar is not None:
             bar.n = p["train_step"]

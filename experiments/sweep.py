@@ -74,6 +74,9 @@ def main(argv: list[str]) -> int:
         start = time.perf_counter()
 
         def progress(p, cell=cell, cfg=cfg):
+            if p.get("compiled"):
+                print(f"[sweep] {cell.name} compiled in {p['compile_s']:.1f}s", flush=True)
+                return
             print(f"[sweep] {cell.name} train_step={p['train_step']}/{cfg.steps} "
                   f"eval_return={p['eval_return']:.2f} wall={p['wall_s']:.0f}s", flush=True)
 

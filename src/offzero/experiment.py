@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import ctypes
 import dataclasses
 import json
 import math
@@ -100,12 +101,16 @@ def run_experiment(
     elif is_primary():
         (out_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2))
     # No buffer donation: the state of the last completed call must survive a Ctrl-C mid-call.
+    # Everything is compiled ahead of the loop, then the compilers' freed heap is returned.
     run = jax.jit(jax.vmap(trainer.run)).lower(state).compile()
-    evaluate = jax.jit(jax.vmap(trainer.evaluate))
-    finite = jax.jit(jax.vmap(_all_finite))
     eval_keys_of = jax.jit(jax.vmap(lambda k, c: jax.random.fold_in(k, 10_000 + c),
-                                    in_axes=(0, None)))
+                                    in_axes=(0, None))).lower(keys, 0).compile()
+    evaluate = jax.jit(jax.vmap(trainer.evaluate)).lower(state, eval_keys_of(keys, 0)).compile()
+    finite = jax.jit(jax.vmap(_all_finite)).lower(state.params).compile()
+    release_memory()
     compile_s = time.perf_counter() - start
+    if progress is not None and is_primary():  # training starts with the next call
+        progress(dict(compiled=True, compile_s=compile_s))
     steps_per_call = trainer.moves_per_call * updates_per_move(cfg)
     save_every = max(1, round(cfg.checkpoint_every / steps_per_call))
     # Only process 0 writes files; the others run the same calls (see offzero.distributed).
@@ -158,6 +163,18 @@ def run_experiment(
     if is_primary():
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def release_memory() -> None:
+    """Returns freed heap to the OS (glibc ``malloc_trim``; a no-op elsewhere).
+
+    XLA's compiler frees several hundred MB after compiling the loop, but glibc keeps it mapped;
+    trimming once after compilation lowers the run's resident memory (measured in BUILD_NOTES).
+    """
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
 
 
 def run_sharding(cfg: Config, size: int) -> jax.sharding.NamedSharding | None:
