@@ -76,8 +76,9 @@ def test_killed_run_resumes_to_the_same_numbers(tmp_path):
     killed = tmp_path / "killed"
     killed.mkdir()
 
-    def kill_after_first_call(_):
-        raise KeyboardInterrupt
+    def kill_after_first_call(p):
+        if not p.get("compiled"):  # the first report after a chunk (not the "compiled" one)
+            raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
         run_experiment(cfg, killed, progress=kill_after_first_call)
