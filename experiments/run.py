@@ -127,8 +127,15 @@ def main(argv: list[str]) -> int:
     except KeyboardInterrupt:
         if bar is not None:
             bar.close()
-        print(f"interrupted: checkpoint saved in {out / 'checkpoints'}; continue with "
-              f"python experiments/run.py {' '.join(argv)} out={out} resume=true", file=sys.stderr)
+        saved = (out / "checkpoints" / "latest.json").exists()
+        if saved:
+            again = [a for a in argv if not a.startswith(("out=", "resume="))]
+            print(f"interrupted: checkpoint saved in {out / 'checkpoints'}; continue with "
+                  f"python experiments/run.py {' '.join(again)} out={out} resume=true",
+                  file=sys.stderr)
+        else:  # stopped while compiling: no checkpoint yet
+            print(f"interrupted before the first checkpoint; nothing to resume in {out}",
+                  file=sys.stderr)
         return 130
     except CheckpointError as err:
         print(f"error: {err} (files left as they were)", file=sys.stderr)
