@@ -110,3 +110,30 @@ def test_steps_until_solved_known_answer():
     got = steps_until_solved(rows, 195.0)
     assert got == dict(per_seed={"0": 200, "1": 300}, across_seeds=300)
     assert steps_until_solved(rows, 475.0) == dict(per_seed={"0": 300, "1": None}, across_seeds=None)
+
+
+@pytest.mark.slow
+def test_ctrl_c_saves_a_checkpoint_and_the_hint_resumes(tmp_path):
+    """SIGINT to run.py once it is training: exit 130, a checkpoint, and the printed command
+    (plus resume=true) finishes the run."""
+    import signal
+
+    out = tmp_path / "run"
+    args = ["env=minigrid", "n=3", "steps=2000", "eval_every=20", "eval_episodes=2",
+            "num_envs=2", "buffer_size=40", "batch_size=8"]
+    proc = subprocess.Popen(RUN + args + [f"out={out}"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    for line in proc.stdout:  # plain progress lines (not a terminal)
+        if "train_step=" in line and "train_step=0/" not in line:
+            break
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err[-2000:]
+    assert "checkpoint saved" in err and "resume=true" in err
+    assert (out / "checkpoints" / "latest.json").exists()
+    hint = err.strip().splitlines()[-1].split("continue with ", 1)[1].split()
+    assert hint[0] == "python" and hint.count(f"out={out}") == 1
+    assert hint[1] == "experiments/run.py"
+    again = subprocess.run(RUN + hint[2:], capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert json.loads((out / "summary.json").read_text())["train_steps"] == [2000]
