@@ -543,9 +543,10 @@ MUZERO_GENERAL_MEMORY_MB = 3500.0
 def bench_run(game: str, seeds: int, steps: int | None, extra: list[str],
               stop_at_first_step: bool = False) -> dict[str, Any]:
     """``run.py env=game seeds=S steps=...`` as a user runs it, in a fresh process (cold
-    compilation cache): seconds from process start to the first progress line showing a train
-    step (an upper bound: the line comes at the end of the first compiled call), total wall time,
-    and the child's peak RSS (``ru_maxrss`` of the waited-for process). ``steps=None``: the
+    compilation cache): seconds from process start to the "compiled" line and to the first
+    progress line showing a train step (an upper bound: the line comes at the end of the first
+    compiled call), total wall time, and the child's peak RSS (``ru_maxrss`` of the waited-for
+    process). ``steps=None``: the
     paper's; ``stop_at_first_step``: the child is stopped after the first train step (for the
     start-up time of a full-length run, whose first call is as long as the paper's schedule
     makes it)."""

@@ -17,23 +17,23 @@ from pathlib import Path
 SWEEP_KEYS = {"out": "runs/sweep", "envs": "minigrid", "ns": "6",
               "variants": "muzero,m0off,m0gb,m0offv,m0all,decay",
               # a sweep over several processes/hosts, as run.py (README "Several hosts")
-              "coordinator": "", "num_processes": "1", "process_id": "0"}
+              "coordinator": "", "num_processes": 1, "process_id": 0}
 
 
 def main(argv: list[str]) -> int:
     from offzero.config import ConfigError
-    from offzero.overrides import parse_overrides
+    from offzero.overrides import convert_value, parse_overrides
 
     sweep = dict(SWEEP_KEYS)
     rest = []
-    for arg in argv:
-        key = arg.split("=", 1)[0]
-        if key in sweep and "=" in arg:
-            sweep[key] = arg.split("=", 1)[1]
-        else:
-            rest.append(arg)
     cells = []
     try:
+        for arg in argv:
+            key = arg.split("=", 1)[0]
+            if key in sweep and "=" in arg:
+                sweep[key] = convert_value(key, arg.split("=", 1)[1], SWEEP_KEYS[key])
+            else:
+                rest.append(arg)
         for env in sweep["envs"].split(","):
             ns = [int(n) for n in sweep["ns"].split(",")] if env == "minigrid" else [None]
             for n in ns:
@@ -53,7 +53,7 @@ def main(argv: list[str]) -> int:
     from offzero.distributed import barrier, initialize, is_primary
 
     try:
-        initialize(sweep["coordinator"], int(sweep["num_processes"]), int(sweep["process_id"]))
+        initialize(sweep["coordinator"], sweep["num_processes"], sweep["process_id"])
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

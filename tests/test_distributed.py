@@ -74,3 +74,17 @@ def test_cluster_run_needs_out():
     proc = subprocess.run([sys.executable, RUN, *ARGS, "coordinator=127.0.0.1:1",
                            "num_processes=2"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "needs out=" in proc.stderr
+
+
+@pytest.mark.parametrize("keys, message", [
+    (["num_processes=x"], "num_processes='x' is not an integer"),
+    (["coordinator=localhost", "num_processes=2"], "host:port"),
+])
+def test_sweep_bad_cluster_keys(tmp_path, keys, message):
+    sweep = str(Path(__file__).parents[1] / "experiments" / "sweep.py")
+    out = tmp_path / "sweep"
+    proc = subprocess.run([sys.executable, sweep, f"out={out}", "ns=3", "steps=20", *keys],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert not out.exists()

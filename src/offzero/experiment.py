@@ -200,12 +200,6 @@ def run_sharding(cfg: Config, size: int) -> jax.sharding.NamedSharding | None:
     return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("runs"))
 
 
-def shard_runs(cfg: Config, tree):
-    """``tree`` (leading seed x variant axis) placed by :func:`run_sharding`."""
-    sharding = run_sharding(cfg, jax.tree.leaves(tree)[0].shape[0])
-    return tree if sharding is None else put_global(tree, sharding)
-
-
 def _all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
 

@@ -30,7 +30,7 @@ def parse_overrides(args: list[str], extra_keys: dict[str, object] | None = None
             raise ConfigError(f"'{arg}' has no value; write key=value (keys: see --help)")
         key, value = arg.split("=", 1)
         if key in extra_keys:
-            extras[key] = _convert(key, value, extra_keys[key])
+            extras[key] = convert_value(key, value, extra_keys[key])
         elif key in allowed:
             dotlist.append(f"{key}={value}")
         else:
@@ -45,7 +45,8 @@ def parse_overrides(args: list[str], extra_keys: dict[str, object] | None = None
     return resolve(cfg), extras
 
 
-def _convert(key: str, value: str, default: object):
+def convert_value(key: str, value: str, default: object):
+    """``value`` typed like ``default`` (bool, int or str), or a one-line :class:`ConfigError`."""
     if isinstance(default, bool):
         if value.lower() in ("true", "1", "yes"):
             return True
