@@ -103,7 +103,7 @@ def main(argv: list[str]) -> int:
         bar = tqdm(total=cfg.steps, unit="step", desc=name)
 
     def progress(p: dict) -> None:
-        if p.get("compiled"):  # once, when every program is compiled and training starts
+        if p.get("compiled"):  # once, when the training program is compiled and training starts
             message = f"[{name}] compiled in {p['compile_s']:.1f}s; training"
             if bar is None:
                 print(message, flush=True)

@@ -25,8 +25,8 @@ from offzero.offpolicy import offpolicy_targets as eager_offpolicy_targets
 # Jitted (compiled once per env and configuration: faster than op-by-op on a busy CPU); the
 # vmap/jit test below compares it with the eager function.
 offpolicy_targets = jax.jit(eager_offpolicy_targets, static_argnums=0, static_argnames=(
-    "num_unroll_steps", "td_steps", "discount", "two_player", "bootstrap"))
-clone_rollout = jax.jit(clone_rollout, static_argnums=0)
+    "num_unroll_steps", "td_steps", "discount", "two_player", "bootstrap", "past_end"))
+clone_rollout = jax.jit(clone_rollout, static_argnums=0, static_argnames="ignore_done")
 
 D, R = 0, 1  # MiniGrid actions: Down, Right
 # One env object each, shared by the tests.
@@ -162,6 +162,29 @@ def test_minigrid_goal_terminal_node_k5():
     # a^5 = R on the path; past N' the action is random, so some key must give Down.
     last = over_keys(env, state, path, 16, **kw).actions[:, 5]
     assert set(np.asarray(last).tolist()) == {D, R}
+
+
+def test_minigrid_clone_ignoring_done_pays_the_goal_again():
+    """``past_end="continue"`` (Algorithm 2 as printed): the copy is stepped past the goal, where
+    both moves are wall no-ops, so each later step pays 10 again and nothing is cut."""
+    env, state, path = minigrid_case()
+    rewards, done = clone_rollout(env, state, path.actions, ignore_done=True)
+    np.testing.assert_allclose(rewards, [0, 0, 0, 10, 10, 10])
+    np.testing.assert_array_equal(done, [0, 0, 0, 0, 0, 0])
+    t = offpolicy_targets(env, state, path, jax.random.PRNGKey(1), num_unroll_steps=5,
+                          td_steps=7, discount=GAMMA_MG, two_player=False, past_end="continue")
+    # N' = N = 6, n_k = 6 - k, bootstrap from v(s^6) = 6.5 for every k:
+    # z^k = sum_{i < 6-k} g^i u^{k+1+i} + g^(6-k) * 6.5 with u = [0, 0, 0, 10, 10, 10].
+    g, u = GAMMA_MG, [0, 0, 0, 10, 10, 10]
+    z = [sum(g**i * u[k + i] for i in range(6 - k)) + g ** (6 - k) * 6.5 for k in range(6)]
+    assert_targets(
+        t, value=z, reward=[0, 0, 0, 0, 10, 10], policy=two_way(MG_P), mask=[1] * 6,
+        actions=[0, D, D, R, R, R],
+    )
+    # The default (absorb) cuts the same path at the goal: different targets.
+    absorbed = offpolicy_targets(env, state, path, jax.random.PRNGKey(1), num_unroll_steps=5,
+                                 td_steps=7, discount=GAMMA_MG, two_player=False)
+    assert not np.allclose(absorbed.value, t.value)
 
 
 def test_minigrid_tree_and_network_bootstrap():

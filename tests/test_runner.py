@@ -29,6 +29,7 @@ SMALL = dict(env="minigrid", n=3, steps=60, eval_every=20, eval_episodes=4, chec
     (["steps=-5"], "steps=-5 is out of range"),
     (["gamma=-1"], "gamma=-1.0 is out of range"),
     (["env=tictactoe", "variant=decay_vp"], "decay_vp is defined for env=cartpole only"),
+    (["offpolicy_end=later"], "offpolicy_end='later' is unknown; allowed: absorb, continue"),
     (["resume=true"], "resume=true needs out="),
 ])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, needle):

@@ -84,6 +84,7 @@ class Config:
     offpolicy: bool | None = None  # build the simulated targets (None: iff gamma or delta > 0)
     offpolicy_bootstrap: str = "tree"  # tree | network: value used at the end of a greedy path
     offpolicy_clone: str = "before"  # before (s_t, SPEC 7.4) | after (s_t+1: paper's listing, off by one)
+    offpolicy_end: str = "absorb"  # absorb (SPEC 6.3) | continue (the clone ignores done, as Algorithm 2)
     # Evaluation.
     eval_every: int | None = None  # train steps between evaluations
     eval_episodes: int | None = None  # test games per seed and evaluation
@@ -198,6 +199,8 @@ def _validate(c: Config) -> None:
            f"offpolicy_bootstrap={c.offpolicy_bootstrap!r} is unknown; allowed: tree, network")
     _check(c.offpolicy_clone in ("before", "after"),
            f"offpolicy_clone={c.offpolicy_clone!r} is unknown; allowed: before, after")
+    _check(c.offpolicy_end in ("absorb", "continue"),
+           f"offpolicy_end={c.offpolicy_end!r} is unknown; allowed: absorb, continue")
     _check(c.opponent in ("expert", "random", "minimax"),
            f"opponent={c.opponent!r} is unknown; allowed: expert, random, minimax")
     _check(len(c.temperatures) == len(c.temperature_fractions) + 1,

@@ -101,14 +101,13 @@ def run_experiment(
     elif is_primary():
         (out_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2))
     # No buffer donation: the state of the last completed call must survive a Ctrl-C mid-call.
-    # Everything is compiled ahead of the loop, then the compilers' freed heap is returned.
+    # The training loop is compiled first; the evaluation programs are compiled while the first
+    # call trains (dispatch is asynchronous), so training starts as soon as its program exists.
+    # After each compilation the compilers' freed heap is returned.
     run = jax.jit(jax.vmap(trainer.run)).lower(state).compile()
-    eval_keys_of = jax.jit(jax.vmap(lambda k, c: jax.random.fold_in(k, 10_000 + c),
-                                    in_axes=(0, None))).lower(keys, 0).compile()
-    evaluate = jax.jit(jax.vmap(trainer.evaluate)).lower(state, eval_keys_of(keys, 0)).compile()
-    finite = jax.jit(jax.vmap(_all_finite)).lower(state.params).compile()
     release_memory()
     compile_s = time.perf_counter() - start
+    evaluate = None
     if progress is not None and is_primary():  # training starts with the next call
         progress(dict(compiled=True, compile_s=compile_s))
     steps_per_call = trainer.moves_per_call * updates_per_move(cfg)
@@ -132,7 +131,9 @@ def run_experiment(
             write(rows)
         try:
             while int(jnp.min(state.train_step)) < cfg.steps:
-                new_state, metrics = run(state)
+                new_state, metrics = run(state)  # returns at once; the call runs meanwhile
+                if evaluate is None:
+                    eval_keys_of, evaluate, finite = _compile_evaluation(trainer, state, keys)
                 results = evaluate(new_state, eval_keys_of(keys, call))
                 host = to_host(dict(metrics, **results, _ok=finite(new_state.params),
                                     _train_step=new_state.train_step,
@@ -163,6 +164,16 @@ def run_experiment(
     if is_primary():
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def _compile_evaluation(trainer, state, keys):
+    """The programs each call runs after training: evaluation keys, test games, finite check."""
+    eval_keys_of = jax.jit(jax.vmap(lambda k, c: jax.random.fold_in(k, 10_000 + c),
+                                    in_axes=(0, None))).lower(keys, 0).compile()
+    evaluate = jax.jit(jax.vmap(trainer.evaluate)).lower(state, eval_keys_of(keys, 0)).compile()
+    finite = jax.jit(jax.vmap(_all_finite)).lower(state.params).compile()
+    release_memory()
+    return eval_keys_of, evaluate, finite
 
 
 def release_memory() -> None:

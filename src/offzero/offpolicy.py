@@ -41,13 +41,23 @@ class OffPolicyTargets(NamedTuple):
     mask: jax.Array
 
 
-def clone_rollout(env: Any, state: Any, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
+def clone_rollout(
+    env: Any, state: Any, actions: jax.Array, ignore_done: bool = False
+) -> tuple[jax.Array, jax.Array]:
     """Replays ``actions [L]`` on a copy of ``state`` (one env). Returns ``(rewards [L], done [L])``:
-    the reward of each step to its mover and whether the episode had ended after it."""
+    the reward of each step to its mover and whether the episode had ended after it.
+
+    ``ignore_done``: the paper's Algorithm 2 as printed, which steps the copy
+    ``numberOfUnrollSteps`` times whatever ``done`` says: the episode-end flags are cleared before
+    every step, so the env's own dynamics go on past the end (MiniGrid: both moves are wall
+    no-ops on the goal, which pays 10 again at every step), and ``done`` comes back all False."""
 
     def step(s, a):
+        if ignore_done:
+            s = s.replace(terminated=jnp.zeros_like(s.terminated),
+                          truncated=jnp.zeros_like(s.truncated))
         s = env.step(s, a)
-        return s, (s.reward, s.done)
+        return s, (s.reward, s.done & (not ignore_done))
 
     _, (rewards, done) = jax.lax.scan(step, state, actions)
     return rewards, done
@@ -64,16 +74,19 @@ def offpolicy_targets(
     discount: float,
     two_player: bool,
     bootstrap: str = "tree",
+    past_end: str = "absorb",
 ) -> OffPolicyTargets:
     """Targets for one position from its (unbatched) greedy ``path`` and env ``state`` at s_t.
 
     ``bootstrap``: "tree" uses the search's node values, "network" the network's value at each
-    node (``path.raw_values``).
+    node (``path.raw_values``). ``past_end``: "absorb" (SPEC §6.3: after the clone's episode ends,
+    absorbing targets) or "continue" (Algorithm 2 as printed: the clone ignores ``done``, see
+    :func:`clone_rollout`, and every node of the path keeps its targets).
     """
     K = num_unroll_steps
     L = path.actions.shape[0]
     num_actions = path.policies.shape[-1]
-    rewards, done = clone_rollout(env, state, path.actions)
+    rewards, done = clone_rollout(env, state, path.actions, ignore_done=past_end == "continue")
     idx = jnp.arange(L)
     # Terminal node index d: the first step whose successor is terminal (L+1 if none in path).
     hit = done & (idx < path.lengths)

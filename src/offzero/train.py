@@ -154,7 +154,8 @@ def make_train(cfg: Config) -> Trainer:
     recurrent_fn = make_recurrent_fn(net, cfg.discount, two_player)
     plain_root_fn = make_root_fn(net)
     offpolicy_kwargs = dict(num_unroll_steps=K, td_steps=cfg.td_steps, discount=cfg.discount,
-                            two_player=two_player, bootstrap=cfg.offpolicy_bootstrap)
+                            two_player=two_player, bootstrap=cfg.offpolicy_bootstrap,
+                            past_end=cfg.offpolicy_end)
     v_reset = jax.vmap(env.reset)
     v_step = jax.vmap(env.step)
 
