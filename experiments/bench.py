@@ -57,8 +57,9 @@ Times are medians over ``--reps`` repetitions after a warm-up run; compile time
   measured figures on this machine (``MUZERO_GENERAL_TRAIN_STEPS_PER_S``).
 
 * ``run``: ``experiments/run.py`` itself, as a user runs it, in fresh processes per game (10 seeds):
-  seconds from process start to the "compiled" line (every program compiled: the next call's
-  first move trains as soon as a game has finished, i.e. within a few dozen moves) and to the
+  seconds from process start to the "compiled" line (the training program compiled: the first
+  call starts at once, its first move trains as soon as a game has finished, and the evaluation
+  programs compile while it runs) and to the
   first progress line with a train step (the end of the first call: an upper bound) of the
   paper's full-length run (the child is stopped there), then a whole run of ``--steps`` train
   steps for its wall time and peak RSS (``ru_maxrss`` from ``wait4``), against muzero-general's
