@@ -63,7 +63,8 @@ Times are medians over ``--reps`` repetitions after a warm-up run; compile time
   first progress line with a train step (the end of the first call: an upper bound) of the
   paper's full-length run (the child is stopped there), then a whole run of ``--steps`` train
   steps for its wall time and peak RSS (``ru_maxrss`` from ``wait4``), against muzero-general's
-  21 s and ~3.5 GB.
+  21 s and ~3.5 GB. Both are repeated ``--reps`` times (3; quick 1) in fresh processes: medians
+  are reported, every repetition is kept in ``*_reps``.
 """
 
 from __future__ import annotations
@@ -589,6 +590,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     games = args.games.split(",") if args.games else (
         ["minigrid"] if args.quick else ["cartpole", "minigrid", "tictactoe"])
     steps = args.steps or (100 if args.quick else 200)
+    reps = args.reps or (1 if args.quick else 3)
     rows = []
     head = (f"{'game':<16} {'seeds':>5} {'steps':>6} {'compiled s':>10} {'1st call s':>10} "
             f"{'wall s':>8} {'peak RSS MB':>11}")
@@ -596,13 +598,21 @@ def cmd_run(args: argparse.Namespace) -> None:
     for game in games:
         for variant in args.variants.split(","):
             extra = [f"variant={variant}"] + (["n=6"] if game == "minigrid" else [])
-            # start-up of the paper's full-length run (stopped there), then a short whole run
-            start = bench_run(game, args.seeds, None, extra, stop_at_first_step=True)
-            r = bench_run(game, args.seeds, steps, extra)
-            r["first_train_step_s_short_run"] = r["first_train_step_s"]
-            r["first_train_step_s"] = start["first_train_step_s"]
-            r["compiled_s"] = start["compiled_s"]
-            r["first_step_vs_muzero_general"] = start["first_step_vs_muzero_general"]
+            # start-up of the paper's full-length run (stopped there), then a short whole run;
+            # each repeated in fresh processes, medians reported, every repetition kept
+            starts, shorts = [], []
+            for _ in range(reps):
+                starts.append(bench_run(game, args.seeds, None, extra, stop_at_first_step=True))
+                shorts.append(bench_run(game, args.seeds, steps, extra))
+            r = dict(shorts[0], reps=reps)
+            for key, source in (("compiled_s", starts), ("first_train_step_s", starts),
+                                ("wall_s", shorts), ("peak_rss_mb", shorts)):
+                r[key + "_reps"] = [x[key] for x in source]
+                r[key] = statistics.median(r[key + "_reps"])
+            r["first_train_step_s_short_run"] = statistics.median(
+                x["first_train_step_s"] for x in shorts)
+            r["first_step_vs_muzero_general"] = r["first_train_step_s"] / MUZERO_GENERAL_FIRST_STEP_S
+            r["memory_vs_muzero_general"] = r["peak_rss_mb"] / MUZERO_GENERAL_MEMORY_MB
             rows.append(r)
             print(f"{game + ' ' + variant:<16} {r['seeds']:>5} {steps:>6} {r['compiled_s']:>10.1f} "
                   f"{r['first_train_step_s']:>10.1f} {r['wall_s']:>8.1f} "
@@ -611,9 +621,10 @@ def cmd_run(args: argparse.Namespace) -> None:
           f" ~{MUZERO_GENERAL_MEMORY_MB:,.0f} MB")
     _merge_json(args.out, "run", {
         "command": " ".join(["python"] + sys.argv), "machine": _machine(),
-        "what": "experiments/run.py in a fresh process: time to the first progress line with a "
-                "train step > 0 (upper bound) of the paper's full-length run (stopped there); "
-                "wall and peak RSS of a whole run of `steps` train steps",
+        "what": "experiments/run.py in fresh processes, medians over `reps` repetitions (each "
+                "kept in *_reps): time to the 'compiled' line and to the first progress line "
+                "with a train step > 0 (upper bound) of the paper's full-length run (stopped "
+                "there); wall and peak RSS of a whole run of `steps` train steps",
         "muzero_general_first_step_s": MUZERO_GENERAL_FIRST_STEP_S,
         "muzero_general_memory_mb": MUZERO_GENERAL_MEMORY_MB, "results": rows,
     })
@@ -675,6 +686,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--variants", default="muzero", help="comma list of variants")
     run.add_argument("--seeds", type=int, default=10, help="seeds per run (10)")
     run.add_argument("--steps", type=int, default=None, help="train steps of the whole run (200)")
+    run.add_argument("--reps", type=int, default=None,
+                     help="fresh-process repetitions per game (median; 3, quick 1)")
     every = sub.add_parser("all", help=SUBCOMMANDS["all"][1])
     every.add_argument("--quick", action="store_true", help="--quick for every section")
     for p in (envs, search, train, run, every):
