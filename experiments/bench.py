@@ -54,7 +54,10 @@ Times are medians over ``--reps`` repetitions after a warm-up run; compile time
   wall time per 1k train steps = time for every seed to advance 1000 train steps. Peak RSS is
   the process's ``ru_maxrss`` after each game (cumulative over everything run before).
   ``vs_muzero_general`` compares the aggregate train steps/s (10 seeds) to muzero-general's
-  measured figures on this machine (``MUZERO_GENERAL_TRAIN_STEPS_PER_S``).
+  measured figures on this machine (``MUZERO_GENERAL_TRAIN_STEPS_PER_S``). ``--cpu-devices N``
+  splits the CPU into N single-threaded devices first, as ``run.py``'s ``cpu_devices`` does, and
+  runs each device's block of seeds on its own (``per_entry``; seed counts that N does not divide
+  run unsharded on one single-threaded device); its results go under ``train_cpu_devices_N``.
 
 * ``run``: ``experiments/run.py`` itself, as a user runs it, in fresh processes per game (10 seeds):
   seconds from process start to the "compiled" line (the training program compiled: the first
@@ -87,8 +90,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from offzero.config import Config, resolve
+from offzero.distributed import configure_cpu_devices
 from offzero.envs import AutoReset, expert, make
-from offzero.experiment import seed_keys
+from offzero.experiment import per_entry, run_sharding, seed_keys
 from offzero.search import make_search
 from offzero.train import make_network, make_train
 
@@ -421,9 +425,10 @@ def bench_train(game: str, variant: str, seeds: int, eval_every: int, calls: int
                          eval_every=eval_every, num_envs=num_envs,
                          **({"n": 6} if game == "minigrid" else {})))
     trainer = make_train(cfg)
-    state = jax.jit(jax.vmap(trainer.init))(seed_keys(cfg))
+    sharding = run_sharding(cfg, seeds)  # None unless --cpu-devices split the CPU (and S divides)
+    state = jax.jit(jax.vmap(trainer.init), out_shardings=sharding)(seed_keys(cfg))
     t0 = time.perf_counter()
-    run = jax.jit(jax.vmap(trainer.run), donate_argnums=0).lower(state).compile()
+    run = per_entry(trainer.run, sharding, donate_argnums=0).lower(state).compile()
     compile_s = time.perf_counter() - t0
     warmup = 0
     while warmup < max_warmup_calls:  # until every seed trains (its buffer holds a game)
@@ -446,6 +451,7 @@ def bench_train(game: str, variant: str, seeds: int, eval_every: int, calls: int
         "seeds": seeds, "eval_every": eval_every, "moves_per_call": trainer.moves_per_call,
         "train_steps_per_call": trainer.moves_per_call * upm, "num_envs": cfg.num_envs,
         "num_simulations": cfg.num_simulations, "batch_size": cfg.batch_size,
+        "devices": 1 if sharding is None else len(sharding.mesh.devices),
         "warmup_calls": warmup, "calls": calls, "compile_s": compile_s,
         "median_call_s": statistics.median(times),
         "train_steps_per_s_per_seed": per_seed,
@@ -474,6 +480,8 @@ def _train_table(rows: list[dict[str, Any]]) -> str:
 
 
 def cmd_train(args: argparse.Namespace) -> None:
+    if args.cpu_devices > 1:  # before JAX starts: single-threaded CPU devices, as run.py's auto
+        configure_cpu_devices(args.cpu_devices, [args.cpu_devices])
     games = args.games.split(",") if args.games else (
         ["cartpole"] if args.quick else ["cartpole", "minigrid", "tictactoe"])
     variants = args.variants.split(",")
@@ -522,11 +530,14 @@ def cmd_train(args: argparse.Namespace) -> None:
         print(f"{k}: vs muzero-general (10 seeds, aggregate) {vs}; "
               f"seeds_cost_ratio (s/1k steps, 10 vs 1 seed) {cost}{every}")
     print(MUZERO_GENERAL_NOTE)
-    _merge_json(args.out, "train", {
+    _merge_json(args.out, "train" if args.cpu_devices <= 1 else f"train_cpu_devices_{args.cpu_devices}", {
         "command": " ".join(["python"] + sys.argv), "machine": machine,
         "loadavg_end_1_5_15": list(os.getloadavg()),
-        "what": "jit(vmap(trainer.run), donate_argnums=0); steps=10**6; train/env steps are "
+        "what": "jit(vmap(trainer.run), donate_argnums=0) (with --cpu-devices N > 1: N "
+                "single-threaded CPU devices, each running its block of seeds via shard_map, "
+                "where the seeds divide by N); steps=10**6; train/env steps are "
                 "counter increments over timed calls after warm-up; aggregate = all seeds",
+        "cpu_devices": args.cpu_devices,
         "muzero_general_train_steps_per_s": MUZERO_GENERAL_TRAIN_STEPS_PER_S,
         "muzero_general_note": MUZERO_GENERAL_NOTE,
         "peak_rss_mb_after_game": rss, "results": rows, "summary": summary,
@@ -680,6 +691,9 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--eval-every", type=int, default=None,
                        help="train steps per call (300)")
     train.add_argument("--calls", type=int, default=None, help="timed calls (median; 5)")
+    train.add_argument("--cpu-devices", type=int, default=1,
+                       help="split the CPU into N single-threaded devices (run.py's cpu_devices; "
+                            "results go under the key train_cpu_devices_N)")
     run = sub.add_parser("run", help=SUBCOMMANDS["run"][1])
     run.add_argument("--quick", action="store_true", help="minigrid only, 100 steps")
     run.add_argument("--games", default=None, help="comma list of cartpole,minigrid,tictactoe")

@@ -61,7 +61,7 @@ def bootstrap_ci(x: np.ndarray, stat=iqm, reps: int = 2000, seed: int = 0) -> tu
 # Config keys that differ between the runs of one table row by design (the row's variant and its
 # seeds) or that do not change results; any other key that differs splits the row.
 PER_RUN_KEYS = {"variant", "seeds", "seed", "alpha", "beta", "gamma", "delta", "offpolicy",
-                "devices", "checkpoint_every"}
+                "devices", "cpu_devices", "checkpoint_every"}
 
 
 def load(run_dirs: list[Path]) -> dict:

@@ -78,9 +78,10 @@ def main(argv: list[str]) -> int:
         print(f"error: out={out} already exists; choose another out= or add resume=true "
               "(nothing was written)", file=sys.stderr)
         return 2
-    from offzero.distributed import barrier, initialize, is_primary
+    from offzero.distributed import barrier, configure_cpu_devices, initialize, is_primary
 
     try:
+        configure_cpu_devices(cfg.cpu_devices, [cfg.seeds], extras["num_processes"])
         initialize(extras["coordinator"], extras["num_processes"], extras["process_id"])
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)

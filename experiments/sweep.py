@@ -50,9 +50,13 @@ def main(argv: list[str]) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
 
-    from offzero.distributed import barrier, initialize, is_primary
+    from offzero.distributed import barrier, configure_cpu_devices, initialize, is_primary
 
     try:
+        # one device count for the whole process: it must suit every cell's program
+        configure_cpu_devices(cells[0][0].cpu_devices if cells else 0,
+                              [cfg.seeds * len(variants) for cfg, variants in cells],
+                              sweep["num_processes"])
         initialize(sweep["coordinator"], sweep["num_processes"], sweep["process_id"])
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)

@@ -45,3 +45,36 @@ def test_sharded_run_equals_unsharded(tmp_path):
         for key in ("loss", "value_loss", "reward_loss", "policy_loss"):
             # the partitioned program may reassociate float sums: ~1e-6 relative
             np.testing.assert_allclose(float(a[key]), float(b[key]), rtol=1e-5, err_msg=key)
+
+
+@pytest.mark.parametrize("requested, entries, cores, accelerator, procs, expected", [
+    (0, [10], 2, False, 1, 2),      # auto: one device per core
+    (0, [1], 2, False, 1, 1),       # one seed cannot be split
+    (0, [42, 36], 2, False, 1, 2),  # every program of a sweep splits
+    (0, [42, 35], 2, False, 1, 1),  # one does not: XLA's default
+    (0, [6], 4, False, 1, 3),       # the largest count that divides, below the cores
+    (0, [10], 2, True, 1, 1),       # an accelerator: leave the CPU alone
+    (0, [10], 2, False, 2, 1),      # several processes: one device each unless asked
+    (1, [10], 2, False, 1, 1),      # off
+    (2, [10], 8, False, 1, 2),      # explicit
+])
+def test_cpu_devices_rule(requested, entries, cores, accelerator, procs, expected):
+    from offzero.distributed import cpu_devices_for
+    assert cpu_devices_for(requested, entries, cores, accelerator, procs) == expected
+
+
+def test_cpu_devices_explicit_must_divide():
+    from offzero.distributed import cpu_devices_for
+    with pytest.raises(ValueError, match="cpu_devices=4 does not divide the 10 seeds x variants"):
+        cpu_devices_for(4, [10], 8, False)
+
+
+def test_configure_cpu_devices_splits_the_cpu_before_jax_starts():
+    code = ("import jax, os\n"
+            "from offzero.distributed import configure_cpu_devices\n"
+            "n = configure_cpu_devices(2, [4])\n"
+            "print(n, len(jax.devices()), 'multi_thread_eigen=false' in os.environ['XLA_FLAGS'])")
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["2", "2", "True"]

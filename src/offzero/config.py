@@ -92,6 +92,7 @@ class Config:
     opponent: str = "expert"  # TicTacToe test opponent: expert | random | minimax
     checkpoint_every: int = 5000  # train steps between checkpoints (and one at the end)
     devices: int = 0  # devices to shard the seed/variant axis over (0 = all visible)
+    cpu_devices: int = 0  # single-threaded CPU devices for the runs (0 = auto, 1 = XLA's one)
 
     # Filled by resolve(): not user keys.
     _resolved: bool = field(default=False, repr=False)
@@ -183,6 +184,8 @@ def _validate(c: Config) -> None:
         _check(getattr(c, key) >= 1, f"{key}={getattr(c, key)} is out of range; allowed: >= 1")
     _check(c.seed >= 0, f"seed={c.seed} is out of range; allowed: >= 0")
     _check(c.devices >= 0, f"devices={c.devices} is out of range; allowed: >= 0 (0 = all)")
+    _check(c.cpu_devices >= 0,
+           f"cpu_devices={c.cpu_devices} is out of range; allowed: >= 0 (0 = auto, 1 = off)")
     for key in ("lr_init", "train_ratio", "lr_decay_rate", "value_loss_weight"):
         _check(getattr(c, key) > 0, f"{key}={getattr(c, key)} is out of range; allowed: > 0")
     _check(0 < c.discount <= 1, f"discount={c.discount} is out of range; allowed: (0, 1]")

@@ -43,6 +43,56 @@ def initialize(coordinator: str, num_processes: int = 1, process_id: int = 0) ->
     jax.distributed.initialize(coordinator, num_processes, process_id)
 
 
+SINGLE_THREAD_FLAG = "--xla_cpu_multi_thread_eigen=false"
+ACCELERATOR_PLUGINS = ("jax_cuda12_plugin", "jax_cuda13_plugin", "jax_rocm7_plugin",
+                       "jax_rocm60_plugin", "libtpu")
+
+
+def cpu_devices_for(requested: int, entries: list[int], cores: int, accelerator: bool,
+                    num_processes: int = 1) -> int:
+    """How many single-threaded XLA CPU devices a run splits its programs' entries over (1 = XLA's
+    default: one device whose ops use every core).
+
+    ``requested`` 0 is "auto": one device per core when every program's ``entries`` (seeds x
+    variants) divide evenly, else the largest such count below the cores; 1 on machines with an
+    accelerator and in runs over several processes. An explicit ``requested`` must divide every
+    program's entries (``ValueError`` with a one-line message otherwise).
+    """
+    if requested:
+        bad = [e for e in entries if e % requested]
+        if requested > 1 and bad:
+            raise ValueError(f"cpu_devices={requested} does not divide the {bad[0]} seeds x "
+                             f"variants of a program; allowed: a divisor of it, 0 (auto) or 1")
+        return requested
+    if accelerator or num_processes > 1:
+        return 1
+    return max(d for d in range(1, max(cores, 1) + 1) if all(e % d == 0 for e in entries))
+
+
+def configure_cpu_devices(requested: int, entries: list[int], num_processes: int = 1) -> int:
+    """Splits the CPU into ``cpu_devices_for(...)`` devices, each running its ops on one thread;
+    call before JAX starts a backend. Returns the count (1: nothing changed).
+
+    Why: our per-entry ops are small, and XLA's intra-op threads cost more than they gain on them
+    (TicTacToe, 10 seeds: one single-threaded core does 92% of what both cores do by default).
+    One single-threaded device per core, each vmapping its own block of entries (``per_entry``),
+    uses the cores in parallel instead (measured in BUILD_NOTES, session 4).
+    """
+    import importlib.util
+    import os
+
+    accelerator = any(importlib.util.find_spec(m) is not None for m in ACCELERATOR_PLUGINS)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    n = cpu_devices_for(requested, entries, cores or 1, accelerator, num_processes)
+    if n > 1:
+        flags = os.environ.get("XLA_FLAGS", "")
+        if "xla_cpu_multi_thread_eigen" not in flags:
+            os.environ["XLA_FLAGS"] = f"{flags} {SINGLE_THREAD_FLAG}".strip()
+        if "xla_force_host_platform_device_count" not in flags:
+            jax.config.update("jax_num_cpu_devices", n)
+    return n
+
+
 def is_primary() -> bool:
     """Whether this process writes the run's files (process 0; always true in one process)."""
     return jax.process_index() == 0

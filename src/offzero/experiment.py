@@ -104,7 +104,7 @@ def run_experiment(
     # The training loop is compiled first; the evaluation programs are compiled while the first
     # call trains (dispatch is asynchronous), so training starts as soon as its program exists.
     # After each compilation the compilers' freed heap is returned.
-    run = jax.jit(jax.vmap(trainer.run)).lower(state).compile()
+    run = per_entry(trainer.run, sharding).lower(state).compile()
     release_memory()
     compile_s = time.perf_counter() - start
     evaluate = None
@@ -133,7 +133,8 @@ def run_experiment(
             while int(jnp.min(state.train_step)) < cfg.steps:
                 new_state, metrics = run(state)  # returns at once; the call runs meanwhile
                 if evaluate is None:
-                    eval_keys_of, evaluate, finite = _compile_evaluation(trainer, state, keys)
+                    eval_keys_of, evaluate, finite = _compile_evaluation(trainer, state, keys,
+                                                                         sharding)
                 results = evaluate(new_state, eval_keys_of(keys, call))
                 host = to_host(dict(metrics, **results, _ok=finite(new_state.params),
                                     _train_step=new_state.train_step,
@@ -166,11 +167,30 @@ def run_experiment(
     return summary
 
 
-def _compile_evaluation(trainer, state, keys):
+def per_entry(fn: Callable, sharding: jax.sharding.NamedSharding | None, **jit_kwargs) -> Callable:
+    """``jit(vmap(fn))`` over the leading (seed x variant) axis of every argument and result.
+
+    With a sharding, each device runs ``vmap(fn)`` over its own block of entries through
+    ``shard_map``, so the program has no communication at all. Plain ``jit`` of sharded inputs
+    would leave the partitioning to XLA, which turns the "is any entry still running" test of
+    every vmapped ``while_loop`` (mctx's tree walks, the test games) into an all-reduce across
+    devices at every iteration: the devices then run in lock-step (measured in BUILD_NOTES,
+    session 4: 2 processes took 3.5x the time of 1 process before this change).
+    """
+    batched = jax.vmap(fn)
+    if sharding is not None:
+        # check_vma=False: mctx's loops start from unsharded constants, which the varying-axis
+        # checker rejects; nothing here communicates, so there is nothing for it to check.
+        batched = jax.shard_map(batched, mesh=sharding.mesh, in_specs=sharding.spec,
+                                out_specs=sharding.spec, check_vma=False)
+    return jax.jit(batched, **jit_kwargs)
+
+
+def _compile_evaluation(trainer, state, keys, sharding=None):
     """The programs each call runs after training: evaluation keys, test games, finite check."""
     eval_keys_of = jax.jit(jax.vmap(lambda k, c: jax.random.fold_in(k, 10_000 + c),
                                     in_axes=(0, None))).lower(keys, 0).compile()
-    evaluate = jax.jit(jax.vmap(trainer.evaluate)).lower(state, eval_keys_of(keys, 0)).compile()
+    evaluate = per_entry(trainer.evaluate, sharding).lower(state, eval_keys_of(keys, 0)).compile()
     finite = jax.jit(jax.vmap(_all_finite)).lower(state.params).compile()
     release_memory()
     return eval_keys_of, evaluate, finite
@@ -193,7 +213,7 @@ def run_sharding(cfg: Config, size: int) -> jax.sharding.NamedSharding | None:
 
     A 1-D mesh over the first ``cfg.devices`` devices (0 = all; in several processes, always all
     devices of all processes). Everything downstream is vmapped over that axis with no
-    cross-entry communication, so jit partitions the whole program by it. ``None`` (arrays stay
+    cross-entry communication, and ``per_entry`` runs each device's block on its own. ``None`` (arrays stay
     where they are) for one device or, in one process, an axis that does not divide evenly.
     """
     devices = jax.devices()[: cfg.devices or None]
@@ -234,6 +254,7 @@ def _check_same_config(cfg: Config, out_dir: Path) -> None:
     if not path.exists():
         raise RunError(f"resume=true but {path} does not exist")
     saved = json.loads(path.read_text())
+    saved.setdefault("cpu_devices", 1)  # runs from before the key existed used XLA's one device
     now = config_to_dict(cfg)
     diff = [k for k in sorted(set(saved) | set(now)) if saved.get(k) != now.get(k)]
     if diff:
