@@ -1,6 +1,6 @@
 """Run a grid of experiments in as few compiled programs as possible.
 
-    python experiments/sweep.py out=runs/table1 envs=minigrid ns=3,4,5,6 \
+    python experiments/sweep.py out=runs/table1 envs=minigrid ns=3,4,5,6
         variants=muzero,m0off,m0gb,m0offv,m0all,decay seeds=6 [any Config key=value]
 
 One program per (env, n): every variant and seed of that cell is one entry of the vmapped axis.
@@ -18,9 +18,30 @@ SWEEP_KEYS = {"out": "runs/sweep", "envs": "minigrid", "ns": "6",
               "variants": "muzero,m0off,m0gb,m0offv,m0all,decay",
               # a sweep over several processes/hosts, as run.py (README "Several hosts")
               "coordinator": "", "num_processes": 1, "process_id": 0}
+SWEEP_HELP = {
+    "out": "root directory; each (env, n) cell is written to OUT/<env>-<n>",
+    "envs": "comma-separated games: cartpole, minigrid, tictactoe",
+    "ns": "comma-separated MiniGrid sizes (ignored for the other games)",
+    "variants": "comma-separated variants, vmapped in one program per cell "
+                "(decay_vp is dropped outside cartpole)",
+    "coordinator": "host:port of process 0 for a sweep over several processes/hosts (README)",
+    "num_processes": "processes in that sweep (each runs this command with its process_id)",
+    "process_id": "this process's index, 0..num_processes-1 (0 writes the files)",
+}
+
+
+def _help() -> str:
+    lines = [__doc__.strip(), "", "sweep keys (default):"]
+    for key, meaning in SWEEP_HELP.items():
+        lines.append(f"  {key:<14} {str(SWEEP_KEYS[key]) or '-':<40} {meaning}")
+    lines.append("Every other key is a Config key: `python experiments/run.py --help` lists them.")
+    return "\n".join(lines)
 
 
 def main(argv: list[str]) -> int:
+    if any(a in ("-h", "--help", "help") for a in argv):
+        print(_help())
+        return 0
     from offzero.config import ConfigError
     from offzero.overrides import convert_value, parse_overrides
 

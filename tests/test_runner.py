@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax.numpy as jnp
 import pytest
 
 from offzero.checkpoint import CheckpointError
@@ -56,6 +57,15 @@ def test_help_and_print_config(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+def test_sweep_help_lists_its_keys(tmp_path):
+    sweep = [sys.executable, str(Path(__file__).parents[1] / "experiments" / "sweep.py")]
+    proc = subprocess.run(sweep + ["--help"], capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    for key in ("out", "envs", "ns", "variants", "num_processes", "run.py --help"):
+        assert key in proc.stdout
+    assert not (tmp_path / "runs").exists()
+
+
 def test_existing_run_directory_is_never_overwritten(tmp_path):
     out = tmp_path / "run"
     out.mkdir()
@@ -63,6 +73,24 @@ def test_existing_run_directory_is_never_overwritten(tmp_path):
     proc = subprocess.run(RUN + [f"out={out}"], capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 2 and "already exists" in proc.stderr
     assert (out / "metrics.csv").read_text() == "precious\n"
+
+
+def test_initial_state_compiled_cheaply_is_bit_identical():
+    """run_experiment builds the initial state with INIT_COMPILER_OPTIONS (a faster compile)."""
+    import jax
+    import numpy as np
+
+    from offzero.experiment import INIT_COMPILER_OPTIONS
+    from offzero.train import make_train
+
+    for env in ("tictactoe", "cartpole"):
+        cfg = resolve(Config(**dict(SMALL, env=env, n=None), seeds=2, offpolicy=True))
+        keys = jnp.stack([jax.random.PRNGKey(s) for s in (3, 4)])
+        lowered = jax.jit(jax.vmap(make_train(cfg).init)).lower(keys)
+        cheap = lowered.compile(INIT_COMPILER_OPTIONS)(keys)
+        default = lowered.compile()(keys)
+        for a, b in zip(jax.tree.leaves(cheap), jax.tree.leaves(default), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def _rows(path):

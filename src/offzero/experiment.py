@@ -7,6 +7,7 @@ through a callback; nothing inside a call syncs with the host.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import csv
 import ctypes
@@ -29,6 +30,10 @@ from offzero.overrides import config_to_dict
 from offzero.train import decay_mask, make_train
 
 SOLVED_THRESHOLDS = (195.0, 475.0)
+# XLA options for the program that builds the initial state. It runs once, so LLVM's default
+# (level 3) optimisation is wasted: level 1 compiles it 2-3x faster (the PRNG's unrolled rounds
+# dominate) and gives a bit-identical state (tests/test_runner.py checks it).
+INIT_COMPILER_OPTIONS = {"xla_backend_optimization_level": 1}
 
 
 def seed_keys(cfg: Config) -> jax.Array:
@@ -89,7 +94,20 @@ def run_experiment(
     else:  # every process builds only its own entries
         keys, weights, decay = put_global((keys, weights, decay), sharding)
         init = jax.jit(jax.vmap(trainer.init), out_shardings=sharding)
-    state = init(keys, weights, decay)
+    # Start-up: the training loop only needs the state's shapes, so it is traced from them and
+    # compiled on a second thread (XLA releases the GIL) while this one builds the state. The
+    # initial state is computed once, so its program skips LLVM's costly optimisations.
+    abstract = jax.eval_shape(init, keys, weights, decay)
+    if sharding is not None:
+        abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding),
+                                abstract)
+    lowered_run = per_entry(trainer.run, sharding).lower(abstract)
+    with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="compile") as pool:
+        compiling = pool.submit(lowered_run.compile)
+        state = init.lower(keys, weights, decay).compile(INIT_COMPILER_OPTIONS)(
+            keys, weights, decay)
+        run = compiling.result()
+    release_memory()
     checkpoints = Checkpoints(out_dir)
     call, rows = 0, []
     if resume:
@@ -101,11 +119,9 @@ def run_experiment(
     elif is_primary():
         (out_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2))
     # No buffer donation: the state of the last completed call must survive a Ctrl-C mid-call.
-    # The training loop is compiled first; the evaluation programs are compiled while the first
-    # call trains (dispatch is asynchronous), so training starts as soon as its program exists.
-    # After each compilation the compilers' freed heap is returned.
-    run = per_entry(trainer.run, sharding).lower(state).compile()
-    release_memory()
+    # The evaluation programs are compiled while the first call trains (dispatch is
+    # asynchronous), so training starts as soon as its program exists. After each compilation
+    # the compilers' freed heap is returned.
     compile_s = time.perf_counter() - start
     evaluate = None
     if progress is not None and is_primary():  # training starts with the next call
