@@ -93,6 +93,38 @@ def test_initial_state_compiled_cheaply_is_bit_identical():
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+def test_evaluate_reproduces_the_runs_last_evaluation_and_never_overwrites(tmp_path):
+    evaluate = [sys.executable, str(Path(__file__).parents[1] / "experiments" / "evaluate.py")]
+    cfg = resolve(Config(**dict(SMALL, env="tictactoe", n=None, steps=40)))
+    run = tmp_path / "run"
+    run.mkdir()
+    run_experiment(cfg, run)
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    last = [r for r in rows if r["eval_index"] == rows[-1]["eval_index"]]
+    out = tmp_path / "eval.json"
+    proc = subprocess.run(evaluate + [str(run), "same_keys=true", f"out={out}"],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(out.read_text())["variants"]["muzero"]
+    assert report["seeds"] == [int(r["seed"]) for r in last]
+    for name in ("eval_return", "loss_rate", "win", "draw", "opponent_reward"):
+        assert report[name]["per_seed"] == pytest.approx([float(r[name]) for r in last]), name
+    # other test games (fresh keys, more of them): a different, still valid evaluation
+    proc = subprocess.run(evaluate + [str(run), "eval_episodes=16", f"out={tmp_path / 'b.json'}"],
+                          capture_output=True, text=True, cwd=tmp_path)
+    fresh = json.loads((tmp_path / "b.json").read_text())["variants"]["muzero"]
+    assert fresh["eval_return"]["per_seed"] != report["eval_return"]["per_seed"]
+    assert all(0 <= x <= 1 for x in fresh["loss_rate"]["per_seed"])
+    before = out.read_bytes()
+    for args, needle in ([f"out={out}"], "already exists"), (["eval_episodes=0"], "out of range"), \
+            (["episodes=3"], "unknown key 'episodes'"), ([], "the first argument"):
+        proc = subprocess.run(evaluate + ([str(run)] if args else []) + args,
+                              capture_output=True, text=True, cwd=tmp_path)
+        lines = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(lines) == 1 and needle in lines[0], proc.stderr
+    assert out.read_bytes() == before
+
+
 def _rows(path):
     with open(path, newline="") as fh:
         return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]

@@ -202,10 +202,16 @@ def per_entry(fn: Callable, sharding: jax.sharding.NamedSharding | None, **jit_k
     return jax.jit(batched, **jit_kwargs)
 
 
+def evaluation_keys(keys: jax.Array, call: jax.Array | int) -> jax.Array:
+    """``[entries, 2]`` the keys of the test games played after call ``call`` (0-based) of a run
+    whose entries have the PRNG keys ``keys``; the state saved by checkpoint ``c`` was evaluated
+    with ``evaluation_keys(keys, c - 1)``."""
+    return jax.vmap(lambda k: jax.random.fold_in(k, 10_000 + call))(keys)
+
+
 def _compile_evaluation(trainer, state, keys, sharding=None):
     """The programs each call runs after training: evaluation keys, test games, finite check."""
-    eval_keys_of = jax.jit(jax.vmap(lambda k, c: jax.random.fold_in(k, 10_000 + c),
-                                    in_axes=(0, None))).lower(keys, 0).compile()
+    eval_keys_of = jax.jit(evaluation_keys).lower(keys, 0).compile()
     evaluate = per_entry(trainer.evaluate, sharding).lower(state, eval_keys_of(keys, 0)).compile()
     finite = jax.jit(jax.vmap(_all_finite)).lower(state.params).compile()
     release_memory()
