@@ -63,6 +63,7 @@ def main(argv: list[str]) -> int:
         print("error: the first argument is the run directory (see --help)", file=sys.stderr)
         return 2
     from offzero.config import Config, ConfigError, resolve
+    from offzero.experiment import saved_config
     from offzero.overrides import convert_value
 
     run_dir, opts = Path(argv[0]), dict(EVAL_KEYS)
@@ -81,8 +82,7 @@ def main(argv: list[str]) -> int:
         if not (run_dir / "config.json").exists() or not (run_dir / "checkpoints").exists():
             raise ConfigError(f"{run_dir} is not a run directory with checkpoints "
                               "(it needs config.json and checkpoints/)")
-        saved = json.loads((run_dir / "config.json").read_text())
-        saved.setdefault("cpu_devices", 1)  # runs from before the key existed
+        saved = saved_config(run_dir)
         fields = {f.name for f in dataclasses.fields(Config) if not f.name.startswith("_")}
         values = {k: v for k, v in saved.items() if k in fields}
         values.update({k: opts[k] for k in TYPES if opts[k] is not None})
@@ -101,19 +101,17 @@ def main(argv: list[str]) -> int:
         return 2
 
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
     from offzero.checkpoint import CheckpointError, Checkpoints
     from offzero.distributed import put_global
-    from offzero.experiment import evaluation_keys, instances, per_entry, run_sharding
+    from offzero.experiment import entry_arrays, evaluation_keys, instances, per_entry, run_sharding
     from offzero.train import make_train
 
     trainer = make_train(cfg)
-    runs = instances(cfg, variants if len(variants) > 1 or variants != [cfg.variant] else None)
-    keys = jnp.stack([jax.random.PRNGKey(r.seed) for r in runs])
-    weights = jnp.asarray([r.weights for r in runs], jnp.float32)
-    decay = jnp.asarray([r.decay for r in runs], jnp.float32)
+    # a run.py run (one variant, possibly custom weights) or a sweep cell, as the runner built it
+    runs = instances(cfg, None if variants == [cfg.variant] else variants)
+    keys, weights, decay = entry_arrays(runs)
     like = jax.eval_shape(jax.vmap(trainer.init), keys, weights, decay)
     checkpoints = Checkpoints(run_dir)
     try:

@@ -62,6 +62,22 @@ def instances(cfg: Config, variants: list[str] | None = None) -> list[Instance]:
     return out
 
 
+def entry_arrays(runs: list[Instance]) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The arguments of ``vmap(trainer.init)`` for ``runs``: PRNG keys ``[R, 2]``, loss weights
+    ``[R, 4]`` and decay masks ``[R, 4]``."""
+    keys = jnp.stack([jax.random.PRNGKey(r.seed) for r in runs])
+    weights = jnp.asarray([r.weights for r in runs], jnp.float32)
+    decay = jnp.asarray([r.decay for r in runs], jnp.float32)
+    return keys, weights, decay
+
+
+def saved_config(out_dir: Path) -> dict:
+    """A run's ``config.json``, with keys added since then set as those older runs ran."""
+    saved = json.loads((out_dir / "config.json").read_text())
+    saved.setdefault("cpu_devices", 1)  # runs from before the key existed used XLA's one device
+    return saved
+
+
 class RunError(RuntimeError):
     """A run cannot go on (non-finite numbers, a bad checkpoint, a config mismatch)."""
 
@@ -85,9 +101,7 @@ def run_experiment(
     start = time.perf_counter()
     trainer = make_train(cfg)
     runs = instances(cfg, variants)
-    keys = jnp.stack([jax.random.PRNGKey(r.seed) for r in runs])
-    weights = jnp.asarray([r.weights for r in runs], jnp.float32)
-    decay = jnp.asarray([r.decay for r in runs], jnp.float32)
+    keys, weights, decay = entry_arrays(runs)
     sharding = run_sharding(cfg, len(runs))
     if sharding is None:
         init = jax.jit(jax.vmap(trainer.init))
@@ -275,8 +289,7 @@ def _check_same_config(cfg: Config, out_dir: Path) -> None:
     path = out_dir / "config.json"
     if not path.exists():
         raise RunError(f"resume=true but {path} does not exist")
-    saved = json.loads(path.read_text())
-    saved.setdefault("cpu_devices", 1)  # runs from before the key existed used XLA's one device
+    saved = saved_config(out_dir)
     now = config_to_dict(cfg)
     diff = [k for k in sorted(set(saved) | set(now)) if saved.get(k) != now.get(k)]
     if diff:
