@@ -349,7 +349,7 @@ def bench_search(num_simulations: int, batch: int, reps: int, calls: int) -> dic
     """Median root searches/s of the compiled search, Cartpole preset network, ``batch`` roots."""
     cfg = resolve(Config(env="cartpole"))
     env = make("cartpole")
-    net = make_network(cfg, env.num_actions)
+    net = make_network(cfg, env.num_actions, env.observation_shape)
     search = make_search(
         net, num_simulations=num_simulations, discount=cfg.discount, two_player=False,
         dirichlet_alpha=cfg.dirichlet_alpha, dirichlet_fraction=cfg.dirichlet_fraction,

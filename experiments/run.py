@@ -40,7 +40,8 @@ def _help() -> str:
     for f in dataclasses.fields(Config):
         if f.name.startswith("_"):
             continue
-        default = "preset" if f.default is None else f.default
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        default = "preset" if default is None else default
         lines.append(f"  {f.name:<24} {str(default):<14} {comments.get(f.name, '')}")
     for key, meaning in RUNNER_HELP.items():
         lines.append(f"  {key:<24} {str(RUNNER_KEYS[key]) or '-':<14} {meaning}")

@@ -1,8 +1,9 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
-from offzero.networks import MuZeroNet, normalize_hidden
+from offzero.networks import MuZeroNet, ResNetMuZeroNet, TorchConv, conv_taps, normalize_hidden
 
 
 def test_normalize_constant_vector_adds_epsilon():
@@ -32,3 +33,57 @@ def test_shapes_init_and_reward_head_reads_raw_state():
     np.testing.assert_allclose(reward_logits, direct, rtol=1e-6)
     p, v = net.apply(params, s2, method=MuZeroNet.predict)
     assert p.shape == (3, 2) and v.shape == (3, 21)
+
+
+@pytest.mark.parametrize("shape,kernel", [((2, 3, 3, 5), 3), ((2, 1, 6, 4), 3), ((2, 4, 2, 3), 3),
+                                          ((3, 3, 3, 16), 1)])
+def test_dense_convolution_equals_xla_convolution(shape, kernel):
+    x = jax.random.normal(jax.random.PRNGKey(0), shape)
+    conv = TorchConv(7, kernel=kernel)
+    params = conv.init(jax.random.PRNGKey(1), x)
+    w = params["params"]["kernel"]
+    assert w.shape == (kernel, kernel, shape[-1], 7)
+    bound = 1.0 / np.sqrt(shape[-1] * kernel * kernel)  # torch Conv2d: U(-1/sqrt(fan_in), ...)
+    assert float(jnp.max(jnp.abs(w))) <= bound
+    want = jax.lax.conv_general_dilated(x, w, (1, 1), "SAME",
+                                        dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    want = want + params["params"]["bias"].reshape(1, 1, 1, -1)
+    np.testing.assert_allclose(conv.apply(params, x), want, atol=1e-5)
+
+
+def testconv_taps_by_hand():
+    taps = conv_taps(3, 1, 2)  # a 1 x 2 board: cells 0, 1
+    # the centre tap links each cell to itself, the right tap (0-based b=2) cell 1 -> cell 0
+    np.testing.assert_array_equal(taps[1, 1], np.eye(2))
+    np.testing.assert_array_equal(taps[1, 2], [[0, 0], [1, 0]])
+    np.testing.assert_array_equal(taps[1, 0], [[0, 1], [0, 0]])
+    assert taps[0].sum() == 0 and taps[2].sum() == 0  # rows above and below are off the board
+
+
+def test_resnet_shapes_channel_normalisation_and_action_plane():
+    net = ResNetMuZeroNet(num_actions=9, support_size=1, observation_shape=(3, 3, 3))
+    params = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 3, 3, 3)), jnp.zeros((1,), jnp.int32))
+    obs = jax.random.bernoulli(jax.random.PRNGKey(1), 0.4, (4, 3, 3, 3)).astype(jnp.float32)
+    s = net.apply(params, obs, method="represent")
+    assert s.shape == (4, 3 * 3 * 16)
+    planes = s.reshape(4, 3, 3, 16)
+    lo, hi = planes.min(axis=(1, 2)), planes.max(axis=(1, 2))
+    live = hi > 1e-3  # channels that are not constant over the board are scaled to [0, 1]
+    np.testing.assert_allclose(lo, 0.0, atol=1e-6)
+    np.testing.assert_allclose(hi[live], 1.0, atol=1e-5)
+    s2, reward_logits, raw = net.apply(params, s, jnp.array([0, 3, 5, 8]), method="dynamics")
+    assert s2.shape == s.shape and reward_logits.shape == (4, 3) and raw.shape == s.shape
+    # the reward head reads the un-normalised state, as in the fully connected model
+    direct = net.apply(params, raw.reshape(4, 3, 3, 16),
+                       method=lambda m, x: m.reward_net(m.reward_conv(x).reshape(4, -1)))
+    np.testing.assert_allclose(reward_logits, direct, rtol=1e-5, atol=1e-6)
+    # different actions from the same state give different next states (the action plane)
+    same = jnp.repeat(s[:1], 2, axis=0)
+    a, _, _ = net.apply(params, same, jnp.array([0, 8]), method="dynamics")
+    assert not np.allclose(a[0], a[1])
+    p, v = net.apply(params, s2, method="predict")
+    assert p.shape == (4, 9) and v.shape == (4, 3)
+    # a flat observation (Cartpole) is one 1 x D plane
+    flat = ResNetMuZeroNet(num_actions=2, support_size=10, observation_shape=(4,), channels=4)
+    fp = flat.init(jax.random.PRNGKey(0), jnp.zeros((1, 4)), jnp.zeros((1,), jnp.int32))
+    assert flat.apply(fp, jnp.ones((2, 4)), method="represent").shape == (2, 16)

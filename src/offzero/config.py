@@ -61,6 +61,7 @@ class Config:
     temperatures: list[float] | None = None  # visit-count temperatures, switched at...
     temperature_fractions: list[float] | None = None  # ...these fractions of `steps`
     # Network.
+    network: str = "fc"  # fc (muzero-general's fully connected model) | resnet (its residual one)
     encoding_size: int | None = None  # hidden-state size
     support_size: int | None = None  # value/reward atoms are -S..S
     representation_layers: list[int] | None = None
@@ -68,6 +69,11 @@ class Config:
     reward_layers: list[int] | None = None
     value_layers: list[int] | None = None
     policy_layers: list[int] | None = None
+    # network=resnet only (defaults: muzero-general's TicTacToe resnet; no BatchNorm).
+    resnet_blocks: int = 1  # residual blocks in each of representation, dynamics, prediction
+    resnet_channels: int = 16  # channels of the hidden state planes
+    resnet_reduced_channels: int = 16  # 1x1-conv channels before the reward/value/policy heads
+    resnet_head_layers: list[int] = field(default_factory=lambda: [8])  # heads' hidden layers
     # Training.
     batch_size: int | None = None  # positions per train step
     lr_init: float | None = None  # learning rate at step 0
@@ -151,7 +157,8 @@ def resolve(cfg: Config) -> Config:
     if values["eval_every"] is None:  # at least 50 evaluation points per run
         values["eval_every"] = max(1, values["steps"] // 50)
     for key in ("temperatures", "temperature_fractions", "representation_layers",
-                "dynamics_layers", "reward_layers", "value_layers", "policy_layers"):
+                "dynamics_layers", "reward_layers", "value_layers", "policy_layers",
+                "resnet_head_layers"):
         values[key] = list(values[key])
     values["_resolved"] = True
     out = Config(**values)
@@ -194,6 +201,10 @@ def _validate(c: Config) -> None:
            f"dirichlet_fraction={c.dirichlet_fraction} is out of range; allowed: [0, 1]")
     _check(c.dirichlet_alpha > 0, f"dirichlet_alpha={c.dirichlet_alpha} is out of range; allowed: > 0")
     _check(0 <= c.per_alpha <= 1, f"per_alpha={c.per_alpha} is out of range; allowed: [0, 1]")
+    _check(c.network in ("fc", "resnet"),
+           f"network={c.network!r} is unknown; allowed: fc, resnet")
+    for key in ("resnet_blocks", "resnet_channels", "resnet_reduced_channels"):
+        _check(getattr(c, key) >= 1, f"{key}={getattr(c, key)} is out of range; allowed: >= 1")
     _check(c.qtransform in QTRANSFORMS,
            f"qtransform={c.qtransform!r} is unknown; allowed: {', '.join(QTRANSFORMS)}")
     _check(c.root_selection in ("mctx", "muzero_general"),

@@ -75,6 +75,11 @@ def saved_config(out_dir: Path) -> dict:
     """A run's ``config.json``, with keys added since then set as those older runs ran."""
     saved = json.loads((out_dir / "config.json").read_text())
     saved.setdefault("cpu_devices", 1)  # runs from before the key existed used XLA's one device
+    # runs from before network= existed used the fully connected model, today's default
+    defaults = Config()
+    for key in ("network", "resnet_blocks", "resnet_channels", "resnet_reduced_channels",
+                "resnet_head_layers"):
+        saved.setdefault(key, getattr(defaults, key))
     return saved
 
 

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from offzero.networks import MuZeroNet
+from offzero.networks import Network
 from offzero.support import scalar_to_support, support_to_scalar
 
 
@@ -31,18 +31,18 @@ class Unroll(NamedTuple):
     reward_logits: jax.Array  # [B, K+1, F]; entry k = 0 is unused
 
 
-def unroll(net: MuZeroNet, params, s0: jax.Array, actions: jax.Array) -> Unroll:
+def unroll(net: Network, params, s0: jax.Array, actions: jax.Array) -> Unroll:
     """Unrolls dynamics from ``s0 [B, E]`` with ``actions[:, k]`` feeding step k >= 1.
 
     The normalised hidden state's gradient is halved between steps; the reward head reads the
     un-normalised state and is not scaled (SPEC §4.1).
     """
-    p0, v0 = net.apply(params, s0, method=MuZeroNet.predict)
+    p0, v0 = net.apply(params, s0, method="predict")
 
     def step(s, a):
-        s_next, reward_logits, _ = net.apply(params, s, a, method=MuZeroNet.dynamics)
+        s_next, reward_logits, _ = net.apply(params, s, a, method="dynamics")
         s_next = scale_gradient(s_next, 0.5)
-        p, v = net.apply(params, s_next, method=MuZeroNet.predict)
+        p, v = net.apply(params, s_next, method="predict")
         return s_next, (p, v, reward_logits)
 
     _, (p, v, r) = jax.lax.scan(step, s0, jnp.swapaxes(actions[:, 1:], 0, 1))

@@ -1,23 +1,28 @@
-"""muzero-general's fully connected MuZero network in flax (SPEC §1).
+"""muzero-general's MuZero networks in flax: the fully connected model (SPEC §1) and its
+residual (ResNet) model.
 
-Three pure functions over a flat parameter tree:
+Both expose three pure functions over a flat parameter tree (call them by name,
+``net.apply(params, x, method="represent")``), with the hidden state always flat ``[B, E]``:
 
 * ``represent(obs [B, *obs_shape]) -> s [B, E]`` (min-max normalised hidden state),
 * ``dynamics(s [B, E], a [B]) -> (s' [B, E], reward_logits [B, F], raw [B, E])``; the reward head
   reads the *un-normalised* next state, as in muzero-general,
 * ``predict(s [B, E]) -> (policy_logits [B, A], value_logits [B, F])``,
 
-with F = 2 * support_size + 1. Layers are initialised as PyTorch's ``nn.Linear`` (weights and
-biases ~ U(-1/sqrt(fan_in), 1/sqrt(fan_in))), since that is what the paper's code trained.
+with F = 2 * support_size + 1. Layers are initialised as PyTorch's ``nn.Linear`` and
+``nn.Conv2d`` (weights and biases ~ U(-1/sqrt(fan_in), 1/sqrt(fan_in))), since that is what the
+paper's code trained.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 class TorchDense(nn.Module):
@@ -47,10 +52,11 @@ class MLP(nn.Module):
         return TorchDense(self.out)(x)
 
 
-def normalize_hidden(s: jax.Array) -> jax.Array:
-    """Per-sample min-max scaling to [0, 1]; 1e-5 is *added* to scales below 1e-5 (SPEC §1.3)."""
-    lo = jnp.min(s, axis=-1, keepdims=True)
-    scale = jnp.max(s, axis=-1, keepdims=True) - lo
+def normalize_hidden(s: jax.Array, axis: int | tuple[int, ...] = -1) -> jax.Array:
+    """Per-sample min-max scaling to [0, 1] over ``axis``; 1e-5 is *added* to scales below 1e-5
+    (SPEC §1.3). The residual model scales each channel over the board (``axis=(1, 2)``)."""
+    lo = jnp.min(s, axis=axis, keepdims=True)
+    scale = jnp.max(s, axis=axis, keepdims=True) - lo
     scale = jnp.where(scale < 1e-5, scale + 1e-5, scale)
     return (s - lo) / scale
 
@@ -92,3 +98,141 @@ class MuZeroNet(nn.Module):
         s = self.represent(obs)
         s_next, reward_logits, _ = self.dynamics(s, action)
         return self.predict(s_next), reward_logits
+
+
+def conv_taps(k: int, h: int, w: int) -> np.ndarray:
+    """``[k, k, h*w, h*w]`` 0/1: tap (a, b) links input cell (y', x') to output cell (y, x) when
+    y' = y + a - k//2 and x' = x + b - k//2 (zero padding: taps off the board link nothing)."""
+    p = k // 2
+    taps = np.zeros((k, k, h * w, h * w), np.float32)
+    for a in range(k):
+        for b in range(k):
+            for y in range(h):
+                for x in range(w):
+                    yi, xi = y + a - p, x + b - p
+                    if 0 <= yi < h and 0 <= xi < w:
+                        taps[a, b, yi * w + xi, y * w + x] = 1.0
+    return taps
+
+
+class TorchConv(nn.Module):
+    """k x k convolution (odd k, stride 1, zero "same" padding) on ``[B, H, W, C]``, with
+    PyTorch's ``nn.Conv2d`` initialisation (fan_in = C k k).
+
+    The boards here are a few cells (TicTacToe 3 x 3), so the convolution is applied as the
+    equivalent dense ``[H*W*C, H*W*F]`` matrix, built from the kernel on every call: one plain
+    matmul, which on CPU is 2-3x faster than XLA's (vmapped, i.e. grouped) convolution or an
+    im2col matmul at these sizes. The parameters are still the k x k kernel."""
+
+    features: int
+    kernel: int = 3
+    use_bias: bool = True
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        k, (n, h, w, c) = self.kernel, x.shape
+        bound = 1.0 / jnp.sqrt(c * k * k)
+        init = lambda key, shape: jax.random.uniform(key, shape, jnp.float32, -bound, bound)
+        kernel = self.param("kernel", init, (k, k, c, self.features))
+        dense = jnp.einsum("abYX,abcd->YcXd", conv_taps(k, h, w), kernel)
+        y = x.reshape(n, h * w * c) @ dense.reshape(h * w * c, h * w * self.features)
+        y = y.reshape(n, h, w, self.features)
+        if self.use_bias:
+            y = y + self.param("bias", init, (self.features,)).reshape(1, 1, 1, -1)
+        return y
+
+
+class ResidualBlock(nn.Module):
+    """conv3x3 - ReLU - conv3x3, plus the input, then ReLU (muzero-general's ``ResidualBlock``
+    without its BatchNorm layers)."""
+
+    channels: int
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        out = nn.relu(TorchConv(self.channels, use_bias=False)(x))
+        out = TorchConv(self.channels, use_bias=False)(out)
+        return nn.relu(out + x)
+
+
+class ResNetMuZeroNet(nn.Module):
+    """muzero-general's residual model ("resnet", ``downsample`` off), the code's default
+    network for TicTacToe (SPEC §5.2: 1 block, 16 channels, reduced channels 16, head layers [8]).
+
+    Observations ``[C, H, W]`` are used as planes; flat ones ``[D]`` as one plane of 1 x D, as
+    muzero-general shapes Cartpole and the grid. The hidden state is ``[H, W, channels]``,
+    min-max scaled per channel over the board, and passed around flat as ``[B, H*W*channels]``.
+    The action enters dynamics as one extra plane filled with ``action / num_actions``.
+
+    **Deviation:** muzero-general puts a BatchNorm after every 3x3 convolution (training mode in
+    the trainer, running averages in self-play); this model has none, so its parameters stay one
+    pure tree (no batch statistics to carry through the unroll and the searches).
+    """
+
+    num_actions: int
+    support_size: int
+    observation_shape: Sequence[int]
+    blocks: int = 1
+    channels: int = 16
+    reduced_channels: int = 16
+    head_layers: Sequence[int] = (8,)
+
+    def setup(self):
+        full = 2 * self.support_size + 1
+        self.represent_conv = TorchConv(self.channels, use_bias=False)
+        self.represent_blocks = [ResidualBlock(self.channels) for _ in range(self.blocks)]
+        self.dynamics_conv = TorchConv(self.channels, use_bias=False)
+        self.dynamics_blocks = [ResidualBlock(self.channels) for _ in range(self.blocks)]
+        self.reward_conv = TorchConv(self.reduced_channels, kernel=1)
+        self.reward_net = MLP(self.head_layers, full)
+        self.predict_blocks = [ResidualBlock(self.channels) for _ in range(self.blocks)]
+        self.value_conv = TorchConv(self.reduced_channels, kernel=1)
+        self.value_net = MLP(self.head_layers, full)
+        self.policy_conv = TorchConv(self.reduced_channels, kernel=1)
+        self.policy_net = MLP(self.head_layers, self.num_actions)
+
+    @property
+    def board(self) -> tuple[int, int]:
+        shape = tuple(self.observation_shape)
+        return (shape[1], shape[2]) if len(shape) == 3 else (1, math.prod(shape))
+
+    def _planes(self, s: jax.Array) -> jax.Array:
+        return s.reshape(s.shape[0], *self.board, self.channels)
+
+    def represent(self, obs: jax.Array) -> jax.Array:
+        obs = obs.astype(jnp.float32)
+        if obs.ndim == 4:  # [B, C, H, W] -> [B, H, W, C]
+            x = jnp.transpose(obs, (0, 2, 3, 1))
+        else:
+            x = obs.reshape(obs.shape[0], *self.board, 1)
+        x = nn.relu(self.represent_conv(x))
+        for block in self.represent_blocks:
+            x = block(x)
+        return normalize_hidden(x, axis=(1, 2)).reshape(x.shape[0], -1)
+
+    def dynamics(self, s: jax.Array, action: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        x = self._planes(s)
+        plane = jnp.broadcast_to(
+            (action.astype(jnp.float32) / self.num_actions)[:, None, None, None], (*x.shape[:3], 1))
+        x = nn.relu(self.dynamics_conv(jnp.concatenate([x, plane], axis=-1)))
+        for block in self.dynamics_blocks:
+            x = block(x)
+        reward_logits = self.reward_net(self.reward_conv(x).reshape(x.shape[0], -1))
+        raw = x.reshape(x.shape[0], -1)
+        return normalize_hidden(x, axis=(1, 2)).reshape(x.shape[0], -1), reward_logits, raw
+
+    def predict(self, s: jax.Array) -> tuple[jax.Array, jax.Array]:
+        x = self._planes(s)
+        for block in self.predict_blocks:
+            x = block(x)
+        flat = lambda y: y.reshape(y.shape[0], -1)
+        return self.policy_net(flat(self.policy_conv(x))), self.value_net(flat(self.value_conv(x)))
+
+    def __call__(self, obs: jax.Array, action: jax.Array):
+        """Touches every sub-network (used once, to initialise parameters)."""
+        s = self.represent(obs)
+        s_next, reward_logits, _ = self.dynamics(s, action)
+        return self.predict(s_next), reward_logits
+
+
+Network = MuZeroNet | ResNetMuZeroNet

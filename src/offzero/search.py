@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import mctx
 
-from offzero.networks import MuZeroNet
+from offzero.networks import Network
 from offzero.support import support_to_scalar
 
 _NEG = -1e9  # finite "minus infinity" for masked logits
@@ -85,14 +85,14 @@ def muzero_general_root_selection(
     return jax.random.categorical(rng_key, jnp.where(ties, 0.0, -jnp.inf)).astype(jnp.int32)
 
 
-def make_recurrent_fn(net: MuZeroNet, discount: float, two_player: bool) -> mctx.RecurrentFn:
+def make_recurrent_fn(net: Network, discount: float, two_player: bool) -> mctx.RecurrentFn:
     """Dynamics + prediction as an mctx ``recurrent_fn(params, rng, action [B], s [B, E])``."""
     step_discount = -discount if two_player else discount
 
     def recurrent_fn(params, rng, action, embedding):
         del rng
-        s_next, reward_logits, _ = net.apply(params, embedding, action, method=MuZeroNet.dynamics)
-        policy_logits, value_logits = net.apply(params, s_next, method=MuZeroNet.predict)
+        s_next, reward_logits, _ = net.apply(params, embedding, action, method="dynamics")
+        policy_logits, value_logits = net.apply(params, s_next, method="predict")
         out = mctx.RecurrentFnOutput(
             reward=support_to_scalar(reward_logits, net.support_size),
             discount=jnp.full(action.shape, step_discount, jnp.float32),
@@ -104,11 +104,11 @@ def make_recurrent_fn(net: MuZeroNet, discount: float, two_player: bool) -> mctx
     return recurrent_fn
 
 
-def make_root_fn(net: MuZeroNet) -> Callable:
+def make_root_fn(net: Network) -> Callable:
     """``root_fn(params, embedding [B, E]) -> mctx.RootFnOutput``: prediction at a hidden state."""
 
     def root_fn(params, embedding):
-        policy_logits, value_logits = net.apply(params, embedding, method=MuZeroNet.predict)
+        policy_logits, value_logits = net.apply(params, embedding, method="predict")
         return mctx.RootFnOutput(
             prior_logits=policy_logits,
             value=support_to_scalar(value_logits, net.support_size),
@@ -119,7 +119,7 @@ def make_root_fn(net: MuZeroNet) -> Callable:
 
 
 def make_search(
-    net: MuZeroNet,
+    net: Network,
     *,
     num_simulations: int,
     discount: float,
@@ -157,7 +157,7 @@ def make_search(
 
     def search(params, key, obs, legal, noise):
         noise_key, search_key = jax.random.split(key)
-        s0 = net.apply(params, obs, method=MuZeroNet.represent)
+        s0 = net.apply(params, obs, method="represent")
         root = root_fn(params, s0)
         noisy = add_root_noise(noise_key, root.prior_logits, legal, dirichlet_alpha,
                                dirichlet_fraction)

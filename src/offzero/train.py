@@ -30,7 +30,7 @@ from offzero.envs import make as make_env
 from offzero.envs.opponents import get_opponent
 from offzero.greedy_path import extend_greedy_path, greedy_path
 from offzero.loss import normalise_weights, trajectory_loss, unroll
-from offzero.networks import MuZeroNet
+from offzero.networks import MuZeroNet, Network, ResNetMuZeroNet
 from offzero.search import (
     QTRANSFORMS,
     make_recurrent_fn,
@@ -60,7 +60,7 @@ class TrainState:
 class Trainer(NamedTuple):
     config: Config
     env: Any
-    net: MuZeroNet
+    net: Network
     init: Callable  # (key, weights [4] | None, decay [4] | None) -> TrainState
     run: Callable  # (TrainState) -> (TrainState, metrics of the call)
     evaluate: Callable  # (TrainState, key) -> dict of test-game results
@@ -71,7 +71,19 @@ class Trainer(NamedTuple):
     num_calls: int
 
 
-def make_network(cfg: Config, num_actions: int) -> MuZeroNet:
+def make_network(cfg: Config, num_actions: int, observation_shape=None) -> Network:
+    """The fully connected model (``network=fc``) or the residual one (``network=resnet``,
+    which needs the env's ``observation_shape``)."""
+    if cfg.network == "resnet":
+        return ResNetMuZeroNet(
+            num_actions=num_actions,
+            support_size=cfg.support_size,
+            observation_shape=tuple(observation_shape),
+            blocks=cfg.resnet_blocks,
+            channels=cfg.resnet_channels,
+            reduced_channels=cfg.resnet_reduced_channels,
+            head_layers=tuple(cfg.resnet_head_layers),
+        )
     return MuZeroNet(
         num_actions=num_actions,
         encoding_size=cfg.encoding_size,
@@ -133,7 +145,7 @@ def make_train(cfg: Config) -> Trainer:
     env = make_env(cfg.env, **({"n": cfg.n} if cfg.env == "minigrid" else {}))
     two_player = env.num_players == 2
     num_actions = env.num_actions
-    net = make_network(cfg, num_actions)
+    net = make_network(cfg, num_actions, env.observation_shape)
     tx = make_optimizer(cfg)
     E, K, B = cfg.num_envs, cfg.num_unroll_steps, cfg.batch_size
     upm = updates_per_move(cfg)
@@ -237,12 +249,12 @@ def make_train(cfg: Config) -> Trainer:
 
     # ---------------------------------------------------------------- training
     def value_of(params, obs):
-        s = net.apply(params, obs, method=MuZeroNet.represent)
-        _, value_logits = net.apply(params, s, method=MuZeroNet.predict)
+        s = net.apply(params, obs, method="represent")
+        _, value_logits = net.apply(params, s, method="predict")
         return support_to_scalar(value_logits, cfg.support_size)
 
     def loss_fn(params, obs, tg: targets.Targets, sim, is_weight, weights):
-        s0 = net.apply(params, obs, method=MuZeroNet.represent)
+        s0 = net.apply(params, obs, method="represent")
         losses = dict(support_size=cfg.support_size, value_loss_weight=cfg.value_loss_weight)
         real = trajectory_loss(unroll(net, params, s0, tg.actions), tg.value, tg.reward,
                                tg.policy, tg.grad_scale, **losses)
