@@ -642,6 +642,45 @@ def cmd_run(args: argparse.Namespace) -> None:
     print(f"wrote {args.out} (key 'run')")
 
 
+def cmd_pool(args: argparse.Namespace) -> None:
+    """Pools the ``train`` sections of several bench JSON files (repetitions made in separate
+    processes, e.g. 1 seed on XLA's device and 10 seeds on single-threaded devices): the median
+    train steps/s per seed of each (game, variant, seeds) over every repetition, and from those
+    the 10-vs-1-seed cost ratio and the 10-seed aggregate against muzero-general."""
+    reps: dict[tuple[str, str, int], list[float]] = {}
+    for path in args.files:
+        with open(path) as f:
+            data = json.load(f)
+        for key, section in data.items():
+            if not key.startswith("train"):
+                continue
+            for r in section["results"]:
+                reps.setdefault((r["game"], r["variant"], r["seeds"]), []).append(
+                    r["train_steps_per_s_per_seed"])
+    rows = []
+    for game, variant in sorted({(g, v) for g, v, _ in reps}):
+        one, ten = reps.get((game, variant, 1)), reps.get((game, variant, 10))
+        if not one or not ten:
+            continue
+        m1, m10 = statistics.median(one), statistics.median(ten)
+        env = "minigrid" if game.startswith("minigrid") else game
+        rows.append({
+            "game": game, "variant": variant, "one_seed_reps": one, "ten_seeds_reps": ten,
+            "one_seed_median": m1, "ten_seeds_median_per_seed": m10,
+            "ten_seeds_aggregate": 10 * m10, "seeds_cost_ratio": m1 / m10,
+            "seeds_cost_ratio_range": [min(one) / max(ten), max(one) / min(ten)],
+            "vs_muzero_general": 10 * m10 / MUZERO_GENERAL_TRAIN_STEPS_PER_S[env],
+        })
+        r = rows[-1]
+        print(f"{game:<10} {variant:<7} 1 seed {m1:7.1f} steps/s ({len(one)} reps)  10 seeds "
+              f"{10 * m10:7.1f} aggregate ({len(ten)} reps)  10-vs-1 cost {r['seeds_cost_ratio']:.2f} "
+              f"(reps {r['seeds_cost_ratio_range'][0]:.2f}-{r['seeds_cost_ratio_range'][1]:.2f})  "
+              f"{r['vs_muzero_general']:.0f}x muzero-general")
+    _merge_json(args.out, "pool", {"command": " ".join(["python"] + sys.argv),
+                                   "files": args.files, "rows": rows})
+    print(f"wrote {args.out} (key 'pool')")
+
+
 def _int_list(text: str) -> list[int]:
     return [int(x) for x in text.split(",") if x.strip()]
 
@@ -661,6 +700,7 @@ SUBCOMMANDS: dict[str, tuple[Callable[[argparse.Namespace], None], str]] = {
     "train": (cmd_train, "train/env steps/s of the vmapped training loop per game and variant"),
     "run": (cmd_run, "run.py as a user runs it: time to first train step, wall, peak RSS"),
     "all": (cmd_all, "envs, search, train, run in order"),
+    "pool": (cmd_pool, "medians over the train sections of several bench JSON files"),
 }
 
 
@@ -704,7 +744,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="fresh-process repetitions per game (median; 3, quick 1)")
     every = sub.add_parser("all", help=SUBCOMMANDS["all"][1])
     every.add_argument("--quick", action="store_true", help="--quick for every section")
-    for p in (envs, search, train, run, every):
+    pool = sub.add_parser("pool", help=SUBCOMMANDS["pool"][1])
+    pool.add_argument("files", nargs="+", help="bench JSON files with train sections")
+    for p in (envs, search, train, run, every, pool):
         p.add_argument("--out", default="bench.json",
                        help="JSON file; the section's key is replaced, other keys kept")
     return parser

@@ -131,3 +131,35 @@ def test_muzero_general_root_selection_first_visit_uniform_then_puct():
         k, visited, 0, pb_c_init=1.25, pb_c_base=19652.0,
         qtransform=mctx.qtransform_by_parent_and_siblings))(jax.random.split(jax.random.PRNGKey(1), 10))
     np.testing.assert_array_equal(again, 0)  # 0.8 * pb_c > 0.1 * pb_c / 2 + q-score
+
+
+def test_vmapped_seeds_search_as_one_batch_and_each_gets_its_own_tree():
+    """Under vmap over seeds the search runs as one flat mctx batch (custom_vmap); every seed's
+    tree equals the tree it gets alone, with noise on and off and both root selections."""
+    net = MuZeroNet(num_actions=3, encoding_size=4, support_size=5)
+    seeds, roots = 3, 4
+    params = jax.vmap(lambda k: net.init(k, jnp.zeros((1, 6)), jnp.zeros((1,), jnp.int32)))(
+        jax.random.split(jax.random.PRNGKey(0), seeds))
+    obs = jax.random.normal(jax.random.PRNGKey(1), (seeds, roots, 6))
+    legal = jax.random.bernoulli(jax.random.PRNGKey(3), 0.7, (seeds, roots, 3)).at[..., 0].set(True)
+    keys = jax.random.split(jax.random.PRNGKey(2), seeds)
+    for root_selection in ("mctx", "muzero_general"):
+        search = make_search(net, num_simulations=12, discount=-0.9, two_player=True,
+                             dirichlet_alpha=0.25, dirichlet_fraction=0.25, pb_c_init=1.25,
+                             pb_c_base=19652.0, qtransform="tree_minmax",
+                             root_selection=root_selection)
+        for noise in (True, False):
+            run = lambda p, k, o, m, noise=noise, search=search: search(p, k, o, m, noise)
+            both = jax.jit(jax.vmap(run))(params, keys, obs, legal).search_tree
+            assert both.children_visits.shape == (seeds, roots, 13, 3)
+            # the batched rule really ran: mctx's arrays are [S * B, nodes], not [S, B, nodes]
+            jaxpr = str(jax.make_jaxpr(jax.vmap(run))(params, keys, obs, legal))
+            assert f"[{seeds * roots},13]" in jaxpr
+            for i in range(seeds):
+                alone = jax.jit(run)(jax.tree.map(lambda x, i=i: x[i], params), keys[i], obs[i],
+                                     legal[i]).search_tree
+                np.testing.assert_array_equal(alone.children_visits, both.children_visits[i])
+                np.testing.assert_allclose(alone.node_values, both.node_values[i], rtol=1e-5,
+                                           atol=1e-6)
+            # different seeds search differently (their own parameters and keys)
+            assert not np.array_equal(both.children_visits[0], both.children_visits[1])

@@ -118,6 +118,26 @@ def make_root_fn(net: Network) -> Callable:
     return root_fn
 
 
+def keyed_selection(selection_fn: Callable, *, root: bool) -> Callable:
+    """Wraps an mctx action-selection hook so that its random tie-breaking is drawn from the
+    root's own key (``tree.extra_data``, one ``[2]`` uint32 key per root) folded with the
+    simulation count and the depth, instead of from mctx's key for the whole batch.
+
+    A root's search then depends only on its own key, not on which other roots share the batch,
+    which is what lets :func:`make_search` flatten the seeds into one batch and still give every
+    seed the numbers it gets alone."""
+    root_index = mctx.Tree.ROOT_INDEX
+
+    def key_at(tree: mctx.Tree, depth) -> chex.PRNGKey:
+        sim = tree.node_visits[root_index]  # 1 + simulations done: new for every simulation
+        return jax.random.fold_in(jax.random.fold_in(tree.extra_data, sim), depth)
+
+    if root:
+        return lambda rng_key, tree, node_index: selection_fn(key_at(tree, 0), tree, node_index)
+    return lambda rng_key, tree, node_index, depth: selection_fn(
+        key_at(tree, depth), tree, node_index, depth)
+
+
 def make_search(
     net: Network,
     *,
@@ -135,6 +155,14 @@ def make_search(
 
     ``root_selection``: "mctx" (``mctx.muzero_policy`` as it is) or "muzero_general" (the same
     search through ``mctx.search`` with :func:`muzero_general_root_selection` at the root).
+
+    **Seeds in one batch.** ``search`` is written for one seed, but under ``jax.vmap`` over seeds
+    (with ``noise`` a Python bool) it runs *one* mctx search over the ``S * B`` roots of all seeds,
+    each seed's network applied to its own roots inside ``recurrent_fn``
+    (``jax.custom_batching.custom_vmap``). mctx's loops are already batched over roots; vmapping
+    them again over seeds was 1.6x slower than one flat batch of the same roots (TicTacToe,
+    5 seeds x 4 roots, one core: 7.3 against 4.7 ms per search). Tie-breaking uses per-root keys
+    (:func:`keyed_selection`), so a seed's search is the same alone or in a batch.
     """
     recurrent_fn = make_recurrent_fn(net, discount, two_player)
     root_fn = make_root_fn(net)
@@ -144,27 +172,69 @@ def make_search(
         "mctx": functools.partial(interior, depth=0),
         "muzero_general": functools.partial(muzero_general_root_selection, **selection),
     }[root_selection]
+    root_select = keyed_selection(root_select, root=True)
+    interior = keyed_selection(interior, root=False)
 
-    def policy(params, key, root, invalid_actions):
+    def seeds_recurrent_fn(params, rng, action, embedding):
+        """``recurrent_fn`` over ``S * B`` roots with ``[S]`` stacked parameters."""
+        seeds = jax.tree.leaves(params)[0].shape[0]
+        split = lambda x: x.reshape(seeds, -1, *x.shape[1:])
+        out, emb = jax.vmap(recurrent_fn, in_axes=(0, None, 0, 0))(
+            params, rng, split(action), split(embedding))
+        merge = lambda x: x.reshape(-1, *x.shape[2:])
+        return jax.tree.map(merge, out), merge(emb)
+
+    def seeds_search(params, key, obs, legal, noise: bool):
+        """The search of ``S`` seeds at once: every argument has a leading ``[S]`` axis."""
+        seeds, batch = obs.shape[0], obs.shape[1]
+        keys = jax.vmap(lambda k: jax.random.split(k, 3))(key)  # noise, mctx, roots
+        s0 = jax.vmap(lambda p, o: net.apply(p, o, method="represent"))(params, obs)
+        root = jax.vmap(root_fn)(params, s0)
+        if noise:
+            noisy = jax.vmap(lambda k, logits, ok: add_root_noise(
+                k, logits, ok, dirichlet_alpha, dirichlet_fraction))(keys[:, 0], root.prior_logits,
+                                                                     legal)
+            root = root.replace(prior_logits=noisy)
+        # Root prior logits of illegal actions are already -1e9 when noise is on; mask always.
+        root = root.replace(prior_logits=jnp.where(legal, root.prior_logits, _NEG))
+        root_keys = jax.vmap(lambda k: jax.random.split(k, batch))(keys[:, 2])
+        merge = lambda x: x.reshape(seeds * batch, *x.shape[2:])
         tree = mctx.search(
-            params, key, root=root, recurrent_fn=recurrent_fn,
+            params, keys[0, 1], root=jax.tree.map(merge, root), recurrent_fn=seeds_recurrent_fn,
             root_action_selection_fn=root_select, interior_action_selection_fn=interior,
-            num_simulations=num_simulations, invalid_actions=invalid_actions,
+            num_simulations=num_simulations, invalid_actions=merge(~legal),
+            extra_data=merge(root_keys),
         )
-        weights = visit_policy(tree)
+        tree = jax.tree.map(lambda x: x.reshape(seeds, batch, *x.shape[1:]), tree)
+        weights = jax.vmap(visit_policy)(tree)
         return mctx.PolicyOutput(action=jnp.argmax(weights, axis=-1).astype(jnp.int32),
                                  action_weights=weights, search_tree=tree)
 
+    def make_one(noise: bool) -> Callable:
+        @jax.custom_batching.custom_vmap
+        def one(params, key, obs, legal):
+            add = lambda x: x[None]
+            out = seeds_search(jax.tree.map(add, params), add(key), add(obs), add(legal), noise)
+            return jax.tree.map(lambda x: x[0], out)
+
+        @one.def_vmap
+        def _seeds(axis_size, in_batched, params, key, obs, legal):
+            args = (params, key, obs, legal)
+            args = jax.tree.map(
+                lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *jnp.shape(x))),
+                args, tuple(in_batched))
+            out = seeds_search(*args, noise)
+            return out, jax.tree.map(lambda _: True, out)
+
+        return one
+
+    searches = {True: make_one(True), False: make_one(False)}
+
     def search(params, key, obs, legal, noise):
-        noise_key, search_key = jax.random.split(key)
-        s0 = net.apply(params, obs, method="represent")
-        root = root_fn(params, s0)
-        noisy = add_root_noise(noise_key, root.prior_logits, legal, dirichlet_alpha,
-                               dirichlet_fraction)
-        root = root.replace(prior_logits=jnp.where(noise, noisy, root.prior_logits))
-        # Root prior logits of illegal actions are already -1e9 when noise is on; mask always.
-        root = root.replace(prior_logits=jnp.where(legal, root.prior_logits, _NEG))
-        return policy(params, search_key, root, invalid_actions=~legal)
+        if isinstance(noise, bool):
+            return searches[noise](params, key, obs, legal)
+        on, off = searches[True](params, key, obs, legal), searches[False](params, key, obs, legal)
+        return jax.tree.map(lambda a, b: jnp.where(noise, a, b), on, off)
 
     return search
 
