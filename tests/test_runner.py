@@ -182,7 +182,9 @@ def test_ctrl_c_saves_a_checkpoint_and_the_hint_resumes(tmp_path):
     import signal
 
     out = tmp_path / "run"
-    args = ["env=minigrid", "n=3", "steps=2000", "eval_every=20", "eval_episodes=2",
+    # 10k steps: ~7 s of training after the first progress line, so that the signal cannot arrive
+    # after the run has ended (2k steps, ~1.4 s, lost that race once on a loaded CI machine)
+    args = ["env=minigrid", "n=3", "steps=10000", "eval_every=20", "eval_episodes=2",
             "num_envs=2", "buffer_size=40", "batch_size=8"]
     proc = subprocess.Popen(RUN + args + [f"out={out}"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
@@ -199,4 +201,25 @@ def test_ctrl_c_saves_a_checkpoint_and_the_hint_resumes(tmp_path):
     assert hint[1] == "experiments/run.py"
     again = subprocess.run(RUN + hint[2:], capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
-    assert json.loads((out / "summary.json").read_text())["train_steps"] == [2000]
+    assert json.loads((out / "summary.json").read_text())["train_steps"] == [10000]
+
+
+def test_ctrl_c_as_training_starts_is_not_lost(tmp_path):
+    """SIGINT right at "compiled" (the first call and the test-game compile start then). Python
+    drops a KeyboardInterrupt raised inside a garbage-collector callback, and before the deferred
+    handler this Ctrl-C was lost: the run went on to the end and exited 0."""
+    import signal
+
+    out = tmp_path / "run"
+    args = ["env=minigrid", "n=3", "steps=2000", "eval_every=20", "eval_episodes=2",
+            "num_envs=2", "buffer_size=40", "batch_size=8", f"out={out}"]
+    proc = subprocess.Popen(RUN + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    for line in proc.stdout:
+        if "compiled" in line:
+            break
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err[-2000:]
+    assert "checkpoint saved" in err
+    assert not (out / "summary.json").exists()  # the run stopped; it did not finish

@@ -14,6 +14,8 @@ import ctypes
 import dataclasses
 import json
 import math
+import signal
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -83,6 +85,33 @@ def saved_config(out_dir: Path) -> dict:
     return saved
 
 
+@contextlib.contextmanager
+def deferred_interrupt():
+    """Ctrl-C as a flag that the host loop checks after each call, instead of an exception.
+
+    Python raises ``KeyboardInterrupt`` in whatever Python code runs when the signal arrives, and
+    drops it when that is a garbage-collector callback (JAX installs one): a Ctrl-C early in a run
+    was lost that way and the run went on to the end. With this handler the first Ctrl-C stops
+    the run after the current call (checkpoint, exit 130); a second one interrupts at once.
+    Outside the main thread (no signal handlers there) it only yields an unset event.
+    """
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum, frame):
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 class RunError(RuntimeError):
     """A run cannot go on (non-finite numbers, a bad checkpoint, a config mismatch)."""
 
@@ -143,55 +172,58 @@ def run_experiment(
     # the compilers' freed heap is returned.
     compile_s = time.perf_counter() - start
     evaluate = None
-    if progress is not None and is_primary():  # training starts with the next call
-        progress(dict(compiled=True, compile_s=compile_s))
-    steps_per_call = trainer.moves_per_call * updates_per_move(cfg)
-    save_every = max(1, round(cfg.checkpoint_every / steps_per_call))
-    # Only process 0 writes files; the others run the same calls (see offzero.distributed).
-    with (open(out_dir / "metrics.csv", "w", newline="") if is_primary()
-          else contextlib.nullcontext()) as fh:
-        writer = None
+    with deferred_interrupt() as stop:
+        if progress is not None and is_primary():  # training starts with the next call
+            progress(dict(compiled=True, compile_s=compile_s))
+        steps_per_call = trainer.moves_per_call * updates_per_move(cfg)
+        save_every = max(1, round(cfg.checkpoint_every / steps_per_call))
+        # Only process 0 writes files; the others run the same calls (see offzero.distributed).
+        with (open(out_dir / "metrics.csv", "w", newline="") if is_primary()
+              else contextlib.nullcontext()) as fh:
+            writer = None
 
-        def write(new_rows):
-            nonlocal writer
-            if fh is None:
-                return
-            if writer is None:
-                writer = csv.DictWriter(fh, fieldnames=list(new_rows[0]))
-                writer.writeheader()
-            writer.writerows(new_rows)
-            fh.flush()
+            def write(new_rows):
+                nonlocal writer
+                if fh is None:
+                    return
+                if writer is None:
+                    writer = csv.DictWriter(fh, fieldnames=list(new_rows[0]))
+                    writer.writeheader()
+                writer.writerows(new_rows)
+                fh.flush()
 
-        if rows:
-            write(rows)
-        try:
-            while int(jnp.min(state.train_step)) < cfg.steps:
-                new_state, metrics = run(state)  # returns at once; the call runs meanwhile
-                if evaluate is None:
-                    eval_keys_of, evaluate, finite = _compile_evaluation(trainer, state, keys,
-                                                                         sharding)
-                results = evaluate(new_state, eval_keys_of(keys, call))
-                host = to_host(dict(metrics, **results, _ok=finite(new_state.params),
-                                    _train_step=new_state.train_step,
-                                    _env_steps=new_state.env_steps))
-                _check_finite(runs, host, checkpoints)
-                new_rows = _rows(runs, host, call, time.perf_counter() - start)
-                write(new_rows)
-                rows.extend(new_rows)
-                state, call = new_state, call + 1
-                if call % save_every == 0:
-                    checkpoints.save(call, state)
-                if progress is not None and is_primary():
-                    progress(dict(
-                        train_step=int(np.min(host["_train_step"])),
-                        env_steps=int(np.sum(host["_env_steps"])),
-                        eval_return=float(np.mean([r["eval_return"] for r in new_rows])),
-                        wall_s=time.perf_counter() - start, compile_s=compile_s,
-                    ))
-        except KeyboardInterrupt:
-            checkpoints.save(call, state)
-            checkpoints.close()
-            raise
+            if rows:
+                write(rows)
+            try:
+                while int(jnp.min(state.train_step)) < cfg.steps:
+                    new_state, metrics = run(state)  # returns at once; the call runs meanwhile
+                    if evaluate is None:
+                        eval_keys_of, evaluate, finite = _compile_evaluation(trainer, state, keys,
+                                                                             sharding)
+                    results = evaluate(new_state, eval_keys_of(keys, call))
+                    host = to_host(dict(metrics, **results, _ok=finite(new_state.params),
+                                        _train_step=new_state.train_step,
+                                        _env_steps=new_state.env_steps))
+                    _check_finite(runs, host, checkpoints)
+                    new_rows = _rows(runs, host, call, time.perf_counter() - start)
+                    write(new_rows)
+                    rows.extend(new_rows)
+                    state, call = new_state, call + 1
+                    if call % save_every == 0:
+                        checkpoints.save(call, state)
+                    if progress is not None and is_primary():
+                        progress(dict(
+                            train_step=int(np.min(host["_train_step"])),
+                            env_steps=int(np.sum(host["_env_steps"])),
+                            eval_return=float(np.mean([r["eval_return"] for r in new_rows])),
+                            wall_s=time.perf_counter() - start, compile_s=compile_s,
+                        ))
+                    if stop.is_set():  # Ctrl-C during the call: stop here, state consistent
+                        raise KeyboardInterrupt
+            except KeyboardInterrupt:
+                checkpoints.save(call, state)
+                checkpoints.close()
+                raise
     checkpoints.save(call, state)
     checkpoints.close()
     summary = summarise(cfg, rows)
