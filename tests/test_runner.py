@@ -204,6 +204,7 @@ def test_ctrl_c_saves_a_checkpoint_and_the_hint_resumes(tmp_path):
     assert json.loads((out / "summary.json").read_text())["train_steps"] == [10000]
 
 
+@pytest.mark.slow
 def test_ctrl_c_as_training_starts_is_not_lost(tmp_path):
     """SIGINT right at "compiled" (the first call and the test-game compile start then). Python
     drops a KeyboardInterrupt raised inside a garbage-collector callback, and before the deferred
