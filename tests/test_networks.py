@@ -51,7 +51,7 @@ def test_dense_convolution_equals_xla_convolution(shape, kernel):
     np.testing.assert_allclose(conv.apply(params, x), want, atol=1e-5)
 
 
-def testconv_taps_by_hand():
+def test_conv_taps_by_hand():
     taps = conv_taps(3, 1, 2)  # a 1 x 2 board: cells 0, 1
     # the centre tap links each cell to itself, the right tap (0-based b=2) cell 1 -> cell 0
     np.testing.assert_array_equal(taps[1, 1], np.eye(2))

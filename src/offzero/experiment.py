@@ -172,58 +172,57 @@ def run_experiment(
     # the compilers' freed heap is returned.
     compile_s = time.perf_counter() - start
     evaluate = None
-    with deferred_interrupt() as stop:
+    steps_per_call = trainer.moves_per_call * updates_per_move(cfg)
+    save_every = max(1, round(cfg.checkpoint_every / steps_per_call))
+    # Only process 0 writes files; the others run the same calls (see offzero.distributed).
+    with deferred_interrupt() as stop, (open(out_dir / "metrics.csv", "w", newline="")
+                                        if is_primary() else contextlib.nullcontext()) as fh:
         if progress is not None and is_primary():  # training starts with the next call
             progress(dict(compiled=True, compile_s=compile_s))
-        steps_per_call = trainer.moves_per_call * updates_per_move(cfg)
-        save_every = max(1, round(cfg.checkpoint_every / steps_per_call))
-        # Only process 0 writes files; the others run the same calls (see offzero.distributed).
-        with (open(out_dir / "metrics.csv", "w", newline="") if is_primary()
-              else contextlib.nullcontext()) as fh:
-            writer = None
+        writer = None
 
-            def write(new_rows):
-                nonlocal writer
-                if fh is None:
-                    return
-                if writer is None:
-                    writer = csv.DictWriter(fh, fieldnames=list(new_rows[0]))
-                    writer.writeheader()
-                writer.writerows(new_rows)
-                fh.flush()
+        def write(new_rows):
+            nonlocal writer
+            if fh is None:
+                return
+            if writer is None:
+                writer = csv.DictWriter(fh, fieldnames=list(new_rows[0]))
+                writer.writeheader()
+            writer.writerows(new_rows)
+            fh.flush()
 
-            if rows:
-                write(rows)
-            try:
-                while int(jnp.min(state.train_step)) < cfg.steps:
-                    new_state, metrics = run(state)  # returns at once; the call runs meanwhile
-                    if evaluate is None:
-                        eval_keys_of, evaluate, finite = _compile_evaluation(trainer, state, keys,
-                                                                             sharding)
-                    results = evaluate(new_state, eval_keys_of(keys, call))
-                    host = to_host(dict(metrics, **results, _ok=finite(new_state.params),
-                                        _train_step=new_state.train_step,
-                                        _env_steps=new_state.env_steps))
-                    _check_finite(runs, host, checkpoints)
-                    new_rows = _rows(runs, host, call, time.perf_counter() - start)
-                    write(new_rows)
-                    rows.extend(new_rows)
-                    state, call = new_state, call + 1
-                    if call % save_every == 0:
-                        checkpoints.save(call, state)
-                    if progress is not None and is_primary():
-                        progress(dict(
-                            train_step=int(np.min(host["_train_step"])),
-                            env_steps=int(np.sum(host["_env_steps"])),
-                            eval_return=float(np.mean([r["eval_return"] for r in new_rows])),
-                            wall_s=time.perf_counter() - start, compile_s=compile_s,
-                        ))
-                    if stop.is_set():  # Ctrl-C during the call: stop here, state consistent
-                        raise KeyboardInterrupt
-            except KeyboardInterrupt:
-                checkpoints.save(call, state)
-                checkpoints.close()
-                raise
+        if rows:
+            write(rows)
+        try:
+            while int(jnp.min(state.train_step)) < cfg.steps:
+                new_state, metrics = run(state)  # returns at once; the call runs meanwhile
+                if evaluate is None:
+                    eval_keys_of, evaluate, finite = _compile_evaluation(trainer, state, keys,
+                                                                         sharding)
+                results = evaluate(new_state, eval_keys_of(keys, call))
+                host = to_host(dict(metrics, **results, _ok=finite(new_state.params),
+                                    _train_step=new_state.train_step,
+                                    _env_steps=new_state.env_steps))
+                _check_finite(runs, host, checkpoints)
+                new_rows = _rows(runs, host, call, time.perf_counter() - start)
+                write(new_rows)
+                rows.extend(new_rows)
+                state, call = new_state, call + 1
+                if call % save_every == 0:
+                    checkpoints.save(call, state)
+                if progress is not None and is_primary():
+                    progress(dict(
+                        train_step=int(np.min(host["_train_step"])),
+                        env_steps=int(np.sum(host["_env_steps"])),
+                        eval_return=float(np.mean([r["eval_return"] for r in new_rows])),
+                        wall_s=time.perf_counter() - start, compile_s=compile_s,
+                    ))
+                if stop.is_set():  # Ctrl-C during the call: stop here, state consistent
+                    raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            checkpoints.save(call, state)
+            checkpoints.close()
+            raise
     checkpoints.save(call, state)
     checkpoints.close()
     summary = summarise(cfg, rows)

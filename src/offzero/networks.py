@@ -119,7 +119,7 @@ class TorchConv(nn.Module):
     """k x k convolution (odd k, stride 1, zero "same" padding) on ``[B, H, W, C]``, with
     PyTorch's ``nn.Conv2d`` initialisation (fan_in = C k k).
 
-    The boards here are a few cells (TicTacToe 3 x 3), so the convolution is applied as the
+    The boards here are a few cells (TicTacToe 3 x 3), so a k > 1 convolution is applied as the
     equivalent dense ``[H*W*C, H*W*F]`` matrix, built from the kernel on every call: one plain
     matmul, which on CPU is 2-3x faster than XLA's (vmapped, i.e. grouped) convolution or an
     im2col matmul at these sizes. The parameters are still the k x k kernel."""
@@ -134,9 +134,12 @@ class TorchConv(nn.Module):
         bound = 1.0 / jnp.sqrt(c * k * k)
         init = lambda key, shape: jax.random.uniform(key, shape, jnp.float32, -bound, bound)
         kernel = self.param("kernel", init, (k, k, c, self.features))
-        dense = jnp.einsum("abYX,abcd->YcXd", conv_taps(k, h, w), kernel)
-        y = x.reshape(n, h * w * c) @ dense.reshape(h * w * c, h * w * self.features)
-        y = y.reshape(n, h, w, self.features)
+        if k == 1:  # a 1x1 convolution is the same matmul at every cell
+            y = x @ kernel.reshape(c, self.features)
+        else:
+            dense = jnp.einsum("abYX,abcd->YcXd", conv_taps(k, h, w), kernel)
+            y = x.reshape(n, h * w * c) @ dense.reshape(h * w * c, h * w * self.features)
+            y = y.reshape(n, h, w, self.features)
         if self.use_bias:
             y = y + self.param("bias", init, (self.features,)).reshape(1, 1, 1, -1)
         return y

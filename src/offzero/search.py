@@ -230,11 +230,8 @@ def make_search(
 
     searches = {True: make_one(True), False: make_one(False)}
 
-    def search(params, key, obs, legal, noise):
-        if isinstance(noise, bool):
-            return searches[noise](params, key, obs, legal)
-        on, off = searches[True](params, key, obs, legal), searches[False](params, key, obs, legal)
-        return jax.tree.map(lambda a, b: jnp.where(noise, a, b), on, off)
+    def search(params, key, obs, legal, noise: bool):
+        return searches[bool(noise)](params, key, obs, legal)  # noise is static (a Python bool)
 
     return search
 

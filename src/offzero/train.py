@@ -71,7 +71,7 @@ class Trainer(NamedTuple):
     num_calls: int
 
 
-def make_network(cfg: Config, num_actions: int, observation_shape=None) -> Network:
+def make_network(cfg: Config, num_actions: int, observation_shape: tuple[int, ...]) -> Network:
     """The fully connected model (``network=fc``) or the residual one (``network=resnet``,
     which needs the env's ``observation_shape``)."""
     if cfg.network == "resnet":
