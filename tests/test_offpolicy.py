@@ -465,3 +465,27 @@ def test_self_play_clones_the_configured_state(clone):
         np.testing.assert_allclose(ex["sim_reward"][1:], np.where(live, raw[clone], 0.0))
         differ += not np.allclose(raw["before"], raw["after"])
     assert differ > 0  # the test can tell the two choices apart
+
+
+@pytest.mark.parametrize("path", ["full", "unroll"])
+def test_offpolicy_path_unroll_stops_the_look_ahead_at_k(path):
+    """``offpolicy_path=unroll`` keeps K greedy actions, as Algorithm 2 steps its clone K times:
+    then n_k = K - k, and with no reward on the way (MiniGrid 6x6 from the start, 10 moves from
+    the goal, K = td_steps = 7) z^k = discount * z^(k+1) all along the path. The whole path
+    ("full") bootstraps z^k from node k + 7, which breaks that chain."""
+    from offzero.config import Config, resolve
+    from offzero.train import make_train
+
+    cfg = resolve(Config(env="minigrid", n=6, variant="m0off", num_envs=4, buffer_size=8,
+                         batch_size=4, seeds=1, offpolicy_path=path))
+    trainer = make_train(cfg)
+    ts = trainer.init(jax.random.PRNGKey(0))
+    new, _ = jax.jit(trainer.self_play_move)(ts, jax.random.PRNGKey(3))
+    z = np.stack([np.asarray(new.buffer.extras["sim_value"][int(ts.slots[e]), 0])
+                  for e in range(4)])  # [E, K+1]
+    assert np.all(np.asarray(new.buffer.extras["sim_reward"][:, 0]) == 0.0)
+    chain = np.isclose(z[:, :-1], cfg.discount * z[:, 1:], rtol=1e-5, atol=1e-6).all(axis=1)
+    if path == "unroll":
+        assert chain.all()
+    else:
+        assert not chain.all()

@@ -1,3 +1,4 @@
+import functools
 import jax
 import jax.numpy as jnp
 import mctx
@@ -96,12 +97,40 @@ def test_tree_minmax_qtransform_uses_whole_tree():
     values = jnp.array([[1.0, 3.0], [5.0, 9.0], [0.0, 0.0]])
     rewards = jnp.array([[0.0, 0.0], [-1.0, 0.0], [0.0, 0.0]])
     tree = _hand_tree(visits, values, rewards)
+    edges = functools.partial(qtransform_tree_minmax, include_root=False)
     # visited edges: Q = 1, 3 (root) and 4 (node 1, action 0); node 1 action 1 is unvisited.
-    np.testing.assert_allclose(qtransform_tree_minmax(tree, 0), [0.0, 2 / 3], rtol=1e-6)
-    np.testing.assert_allclose(qtransform_tree_minmax(tree, 1), [1.0, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(edges(tree, 0), [0.0, 2 / 3], rtol=1e-6)
+    np.testing.assert_allclose(edges(tree, 1), [1.0, 0.0], rtol=1e-6)
     # a single visited edge: max == min, raw Q is used (muzero-general's MinMaxStats rule)
     one = _hand_tree(jnp.array([[1, 0], [0, 0], [0, 0]]), values, rewards)
-    np.testing.assert_allclose(qtransform_tree_minmax(one, 0), [1.0, 0.0])
+    np.testing.assert_allclose(edges(one, 0), [1.0, 0.0])
+
+
+def test_tree_minmax_bounds_include_the_root_as_muzero_general():
+    """muzero-general also widens the bounds with the root's 0 + discount * value(), where
+    value() is the mean return of the simulations (mctx's first root visit, the network value,
+    taken out)."""
+    visits = jnp.array([[2, 1], [1, 0], [0, 0]])
+    values = jnp.array([[1.0, 3.0], [5.0, 9.0], [0.0, 0.0]])
+    rewards = jnp.array([[0.0, 0.0], [-1.0, 0.0], [0.0, 0.0]])
+    # root: 1 + 3 visits in mctx's count, raw (network) value 2, mean 1 over the 4 visits, so
+    # the 3 simulations returned 1 * 4 - 2 = 2 in all: value() = 2 / 3; discount 0.5 below.
+    tree = _hand_tree(visits, values, rewards).replace(
+        node_visits=jnp.array([4, 1, 0]), node_values=jnp.array([1.0, 0.0, 0.0]),
+        raw_values=jnp.array([2.0, 0.0, 0.0]), children_discounts=jnp.full((3, 2), 0.5))
+    # edges: Q = 0.5, 1.5 (root), 1.5 (node 1, action 0); the root entry 0.5 * 2/3 = 1/3 is the min
+    np.testing.assert_allclose(qtransform_tree_minmax(tree, 0), [1 / 7, 1.0], rtol=1e-6)
+    # one visited edge (Q = 2 + 0.5 * 1 = 2.5) and the root entry 0.5 * 1: max > min already, so
+    # the edge scores 1 where the bounds without the root give its raw 2.5
+    one = _hand_tree(jnp.array([[1, 0], [0, 0], [0, 0]]), values, rewards).replace(
+        node_visits=jnp.array([2, 0, 0]), node_values=jnp.array([1.5, 0.0, 0.0]),
+        raw_values=jnp.array([2.0, 0.0, 0.0]), children_discounts=jnp.full((3, 2), 0.5),
+        children_rewards=jnp.array([[2.0, 0.0], [0.0, 0.0], [0.0, 0.0]]))
+    np.testing.assert_allclose(qtransform_tree_minmax(one, 0), [1.0, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(qtransform_tree_minmax(one, 0, include_root=False), [2.5, 0.0])
+    # an unvisited root: no root entry, raw Q where max <= min (nothing visited here: all 0)
+    empty = _hand_tree(jnp.zeros((3, 2), jnp.int32), values, rewards)
+    np.testing.assert_allclose(qtransform_tree_minmax(empty, 0), [0.0, 0.0])
 
 
 def test_muzero_general_root_selection_first_visit_uniform_then_puct():

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 ENVS = ("cartpole", "minigrid", "tictactoe")
 VARIANTS = ("muzero", "m0off", "m0gb", "m0offv", "m0all", "decay", "decay_vp")
-QTRANSFORMS = ("parent_siblings", "tree_minmax")
+QTRANSFORMS = ("parent_siblings", "tree_minmax", "tree_minmax_edges")
 
 # (alpha, beta, gamma, delta) of SPEC §6.6; the decaying variants start from these weights.
 VARIANT_WEIGHTS = {
@@ -57,7 +57,7 @@ class Config:
     pb_c_init: float = 1.25  # pUCT c1
     pb_c_base: float = 19652.0  # pUCT c2
     root_selection: str = "mctx"  # mctx | muzero_general (random first root visit, SPEC 2.2)
-    qtransform: str = "parent_siblings"  # parent_siblings (mctx default) | tree_minmax (muzero-general)
+    qtransform: str = "parent_siblings"  # parent_siblings (mctx) | tree_minmax (muzero-general) | tree_minmax_edges
     temperatures: list[float] | None = None  # visit-count temperatures, switched at...
     temperature_fractions: list[float] | None = None  # ...these fractions of `steps`
     # Network.
@@ -91,6 +91,7 @@ class Config:
     offpolicy_bootstrap: str = "tree"  # tree | network: value used at the end of a greedy path
     offpolicy_clone: str = "before"  # before (s_t, SPEC 7.4) | after (s_t+1: paper's listing, off by one)
     offpolicy_end: str = "absorb"  # absorb (SPEC 6.3) | continue (the clone ignores done, as Algorithm 2)
+    offpolicy_path: str = "full"  # full (whole greedy path, SPEC 6.4) | unroll (K steps: Algorithm 2)
     # Evaluation.
     eval_every: int | None = None  # train steps between evaluations
     eval_episodes: int | None = None  # test games per seed and evaluation
@@ -213,6 +214,8 @@ def _validate(c: Config) -> None:
            f"offpolicy_bootstrap={c.offpolicy_bootstrap!r} is unknown; allowed: tree, network")
     _check(c.offpolicy_clone in ("before", "after"),
            f"offpolicy_clone={c.offpolicy_clone!r} is unknown; allowed: before, after")
+    _check(c.offpolicy_path in ("full", "unroll"),
+           f"offpolicy_path={c.offpolicy_path!r} is unknown; allowed: full, unroll")
     _check(c.offpolicy_end in ("absorb", "continue"),
            f"offpolicy_end={c.offpolicy_end!r} is unknown; allowed: absorb, continue")
     _check(c.opponent in ("expert", "random", "minimax"),

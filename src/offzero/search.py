@@ -25,18 +25,33 @@ from offzero.support import support_to_scalar
 _NEG = -1e9  # finite "minus infinity" for masked logits
 
 
-def qtransform_tree_minmax(tree: mctx.Tree, node_index: chex.Numeric) -> chex.Array:
-    """Q of ``node_index``'s children normalised by the min/max over *all* visited edges.
+def qtransform_tree_minmax(
+    tree: mctx.Tree, node_index: chex.Numeric, *, include_root: bool = True
+) -> chex.Array:
+    """Q of ``node_index``'s children normalised by the min/max of the values in the whole tree.
 
-    muzero-general keeps one MinMaxStats per search, widened with the value of every edge seen in
-    backup; here the bounds are the min/max of the current Q of every visited edge in the tree
-    (the same set, with current rather than historical values). As in muzero-general, raw Q is used
-    while max <= min, and unvisited children score 0. ``tree`` is unbatched. Returns ``[A]``.
+    muzero-general keeps one MinMaxStats per search and widens it, during each backup, with
+    ``reward + discount * value()`` of every node on the path, *the root included* (reward 0, its
+    value the mean return of the simulations, without its own network value; SPEC §2.3). Here the
+    bounds are the current Q of every visited edge plus that root entry (``include_root``): the
+    same set, with current rather than historical values. The root entry matters most early: with
+    one visited edge and no root entry, max == min and the raw Q (up to 10 on MiniGrid, against a
+    prior term of ~1) would decide the next simulation. As in muzero-general, raw Q is used while
+    max <= min, and unvisited children score 0. ``tree`` is unbatched. Returns ``[A]``.
     """
     visited = tree.children_visits > 0  # [N, A]
     all_q = tree.children_rewards + tree.children_discounts * tree.children_values
     q_max = jnp.max(jnp.where(visited, all_q, -jnp.inf))
     q_min = jnp.min(jnp.where(visited, all_q, jnp.inf))
+    if include_root:
+        root = mctx.Tree.ROOT_INDEX
+        root_visits = tree.children_visits[root]
+        n_root = jnp.sum(root_visits)
+        total = tree.node_values[root] * tree.node_visits[root] - tree.raw_values[root]
+        discount = tree.children_discounts[root, jnp.argmax(root_visits)]
+        entry = discount * total / jnp.maximum(n_root, 1)
+        q_max = jnp.where(n_root > 0, jnp.maximum(q_max, entry), q_max)
+        q_min = jnp.where(n_root > 0, jnp.minimum(q_min, entry), q_min)
     q = tree.qvalues(node_index)
     normalised = jnp.where(q_max > q_min, (q - q_min) / jnp.where(q_max > q_min, q_max - q_min, 1.0), q)
     return jnp.where(tree.children_visits[node_index] > 0, normalised, 0.0)
@@ -44,6 +59,8 @@ def qtransform_tree_minmax(tree: mctx.Tree, node_index: chex.Numeric) -> chex.Ar
 
 QTRANSFORMS: dict[str, Callable] = {
     "tree_minmax": qtransform_tree_minmax,
+    # sessions 1-6: the bounds without muzero-general's root entry (kept to re-run those results)
+    "tree_minmax_edges": functools.partial(qtransform_tree_minmax, include_root=False),
     "parent_siblings": mctx.qtransform_by_parent_and_siblings,
 }
 

@@ -161,8 +161,11 @@ def make_train(cfg: Config) -> Trainer:
     # The simulated targets cost a greedy path, extra searches and a second unroll: only built
     # when some weight on them can be non-zero (vmapped variants pass weights explicitly).
     uses_offpolicy = offpolicy_enabled(cfg)
-    # Greedy paths are kept up to K + td_steps nodes (variable look-ahead), and at least K.
+    # Greedy paths are kept up to K + td_steps nodes (variable look-ahead), and at least K;
+    # offpolicy_path=unroll keeps K, as Algorithm 2 steps its clone only K times (SPEC 6.4).
     path_len = max(K, min(K + cfg.td_steps, cfg.num_simulations + K))
+    if cfg.offpolicy_path == "unroll":
+        path_len = K
     recurrent_fn = make_recurrent_fn(net, cfg.discount, two_player)
     plain_root_fn = make_root_fn(net)
     offpolicy_kwargs = dict(num_unroll_steps=K, td_steps=cfg.td_steps, discount=cfg.discount,
