@@ -467,7 +467,8 @@ def test_self_play_clones_the_configured_state(clone):
     assert differ > 0  # the test can tell the two choices apart
 
 
-@pytest.mark.parametrize("path", ["full", "unroll"])
+# the "full" case is the control (the chain breaks without the cut); slow-marked for time
+@pytest.mark.parametrize("path", [pytest.param("full", marks=pytest.mark.slow), "unroll"])
 def test_offpolicy_path_unroll_stops_the_look_ahead_at_k(path):
     """``offpolicy_path=unroll`` keeps K greedy actions, as Algorithm 2 steps its clone K times:
     then n_k = K - k, and with no reward on the way (MiniGrid 6x6 from the start, 10 moves from

@@ -57,7 +57,7 @@ class Config:
     pb_c_init: float = 1.25  # pUCT c1
     pb_c_base: float = 19652.0  # pUCT c2
     root_selection: str = "mctx"  # mctx | muzero_general (random first root visit, SPEC 2.2)
-    qtransform: str = "parent_siblings"  # parent_siblings (mctx) | tree_minmax (muzero-general) | tree_minmax_edges
+    qtransform: str = "parent_siblings"  # parent_siblings (mctx) | tree_minmax (muzero-general) | ..._edges
     temperatures: list[float] | None = None  # visit-count temperatures, switched at...
     temperature_fractions: list[float] | None = None  # ...these fractions of `steps`
     # Network.
