@@ -7,6 +7,7 @@ import numpy as np
 
 from offzero.networks import MuZeroNet
 from offzero.search import (
+    QTRANSFORMS,
     add_root_noise,
     make_search,
     qtransform_tree_minmax,
@@ -121,6 +122,9 @@ def test_tree_minmax_bounds_include_the_root_as_muzero_general():
         raw_values=jnp.array([2.0, 0.0, 0.0]), children_discounts=jnp.full((3, 2), 0.5))
     # edges: Q = 0.5, 1.5 (root), 1.5 (node 1, action 0); the root entry 0.5 * 2/3 = 1/3 is the min
     np.testing.assert_allclose(qtransform_tree_minmax(tree, 0), [1 / 7, 1.0], rtol=1e-6)
+    # the config names: tree_minmax_root is this; tree_minmax keeps sessions 1-6's edge bounds
+    np.testing.assert_allclose(QTRANSFORMS["tree_minmax_root"](tree, 0), [1 / 7, 1.0], rtol=1e-6)
+    np.testing.assert_allclose(QTRANSFORMS["tree_minmax"](tree, 0), [0.0, 1.0], rtol=1e-6)
     # one visited edge (Q = 2 + 0.5 * 1 = 2.5) and the root entry 0.5 * 1: max > min already, so
     # the edge scores 1 where the bounds without the root give its raw 2.5
     one = _hand_tree(jnp.array([[1, 0], [0, 0], [0, 0]]), values, rewards).replace(

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 ENVS = ("cartpole", "minigrid", "tictactoe")
 VARIANTS = ("muzero", "m0off", "m0gb", "m0offv", "m0all", "decay", "decay_vp")
-QTRANSFORMS = ("parent_siblings", "tree_minmax", "tree_minmax_edges")
+QTRANSFORMS = ("parent_siblings", "tree_minmax", "tree_minmax_root")
 
 # (alpha, beta, gamma, delta) of SPEC §6.6; the decaying variants start from these weights.
 VARIANT_WEIGHTS = {
@@ -57,7 +57,7 @@ class Config:
     pb_c_init: float = 1.25  # pUCT c1
     pb_c_base: float = 19652.0  # pUCT c2
     root_selection: str = "mctx"  # mctx | muzero_general (random first root visit, SPEC 2.2)
-    qtransform: str = "parent_siblings"  # parent_siblings (mctx) | tree_minmax (muzero-general) | ..._edges
+    qtransform: str = "parent_siblings"  # parent_siblings (mctx) | tree_minmax | tree_minmax_root (SPEC 2.3)
     temperatures: list[float] | None = None  # visit-count temperatures, switched at...
     temperature_fractions: list[float] | None = None  # ...these fractions of `steps`
     # Network.

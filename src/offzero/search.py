@@ -58,9 +58,10 @@ def qtransform_tree_minmax(
 
 
 QTRANSFORMS: dict[str, Callable] = {
-    "tree_minmax": qtransform_tree_minmax,
-    # sessions 1-6: the bounds without muzero-general's root entry (kept to re-run those results)
-    "tree_minmax_edges": functools.partial(qtransform_tree_minmax, include_root=False),
+    # the bounds over the visited edges only: what sessions 1-6 ran, kept so their runs re-run
+    "tree_minmax": functools.partial(qtransform_tree_minmax, include_root=False),
+    # with muzero-general's root entry too (SPEC §2.3)
+    "tree_minmax_root": qtransform_tree_minmax,
     "parent_siblings": mctx.qtransform_by_parent_and_siblings,
 }
 
