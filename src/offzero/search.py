@@ -25,6 +25,13 @@ from offzero.support import support_to_scalar
 _NEG = -1e9  # finite "minus infinity" for masked logits
 
 
+def _simulation_mean(node_value: chex.Array, node_visits: chex.Array, raw_value: chex.Array):
+    """muzero-general's ``value()`` of an mctx node: the mean backed-up return of its simulations,
+    without the network value mctx counts as the node's first visit; that value while unvisited."""
+    total = node_value * node_visits - raw_value
+    return jnp.where(node_visits > 1, total / jnp.maximum(node_visits - 1, 1), raw_value)
+
+
 def qtransform_tree_minmax(
     tree: mctx.Tree, node_index: chex.Numeric, *, include_root: bool = True
 ) -> chex.Array:
@@ -45,13 +52,11 @@ def qtransform_tree_minmax(
     q_min = jnp.min(jnp.where(visited, all_q, jnp.inf))
     if include_root:
         root = mctx.Tree.ROOT_INDEX
-        root_visits = tree.children_visits[root]
-        n_root = jnp.sum(root_visits)
-        total = tree.node_values[root] * tree.node_visits[root] - tree.raw_values[root]
-        discount = tree.children_discounts[root, jnp.argmax(root_visits)]
-        entry = discount * total / jnp.maximum(n_root, 1)
-        q_max = jnp.where(n_root > 0, jnp.maximum(q_max, entry), q_max)
-        q_min = jnp.where(n_root > 0, jnp.minimum(q_min, entry), q_min)
+        visits = tree.node_visits[root]
+        discount = tree.children_discounts[root, jnp.argmax(tree.children_visits[root])]
+        entry = discount * _simulation_mean(tree.node_values[root], visits, tree.raw_values[root])
+        q_max = jnp.where(visits > 1, jnp.maximum(q_max, entry), q_max)
+        q_min = jnp.where(visits > 1, jnp.minimum(q_min, entry), q_min)
     q = tree.qvalues(node_index)
     normalised = jnp.where(q_max > q_min, (q - q_min) / jnp.where(q_max > q_min, q_max - q_min, 1.0), q)
     return jnp.where(tree.children_visits[node_index] > 0, normalised, 0.0)
@@ -258,9 +263,8 @@ def root_value(tree: mctx.Tree) -> chex.Array:
     """muzero-general's root value: the mean backed-up return, *excluding* the root's own network
     value that mctx counts as the root's first visit (SPEC §2.10). ``[B]``."""
     root = mctx.Tree.ROOT_INDEX
-    visits = tree.node_visits[:, root]
-    total = tree.node_values[:, root] * visits - tree.raw_values[:, root]
-    return jnp.where(visits > 1, total / jnp.maximum(visits - 1, 1), tree.raw_values[:, root])
+    return _simulation_mean(tree.node_values[:, root], tree.node_visits[:, root],
+                            tree.raw_values[:, root])
 
 
 def visit_policy(tree: mctx.Tree) -> chex.Array:
