@@ -165,6 +165,18 @@ def test_is_weights_exact():
     assert float(jnp.max(w)) == pytest.approx(1.0)
 
 
+def test_inverse_cdf_never_draws_a_zero_weight_index_when_the_cdf_rounds():
+    # XLA's CPU cumsum can step up by an ulp across zero weights, and u can round up to the
+    # total: hand-built CDFs with both, as in the NaN of BUILD_NOTES session 8.
+    weights = jnp.array([[1.0, 0.0, 0.0, 2.0, 0.0, 0.0]] * 4)
+    d = 1e-6
+    cdf = jnp.array([[1.0, 1 + d, 1 + 2 * d, 3.0, 3 + d, 3 + d]] * 4)
+    u = jnp.array([[0.5], [1 + d / 2], [2.0], [3 + d]])
+    np.testing.assert_array_equal(replay._first_above(cdf, u, weights), [0, 3, 3, 3])
+    # The plain count of cdf <= u lands on zero-weight indices 1 and 5 here.
+    np.testing.assert_array_equal(jnp.minimum(jnp.sum(cdf <= u, axis=1), 5), [0, 1, 3, 5])
+
+
 def test_update_priorities_clips_at_game_end():
     buf = table([3, 0, 5], [[0.5, 0.5, 0.5], [], [0.5] * 5])
     game_idx = jnp.array([0, 0, 1, 2])

@@ -227,3 +227,19 @@ def test_ctrl_c_as_training_starts_is_not_lost(tmp_path):
     assert proc.returncode == 130, err[-2000:]
     assert "checkpoint saved" in err
     assert not (out / "summary.json").exists()  # the run stopped; it did not finish
+
+
+def test_non_finite_loss_names_the_entry_and_the_terms(tmp_path):
+    from offzero.checkpoint import Checkpoints
+    from offzero.experiment import Instance, RunError, _check_finite
+
+    runs = [Instance("muzero", 0, (1, 1, 0, 0), (1, 1, 1, 1)),
+            Instance("m0offv", 3, (1, 1, 1, 0), (1, 1, 1, 1))]
+    nan = float("nan")
+    host = dict(loss=jnp.array([1.0, nan]), sim_value_loss=jnp.array([0.5, nan]),
+                value_loss=jnp.array([0.5, 0.7]), eval_return=jnp.array([3.0, 4.0]),
+                _ok=jnp.array([True, False]), _train_step=jnp.array([400, 400]))
+    with pytest.raises(RunError, match=r"the loss \(loss, sim_value_loss\) of seed 3 \(variant "
+                                       r"m0offv\) by train step 400; .* checkpoint is none"):
+        _check_finite(runs, host, Checkpoints(tmp_path))
+    _check_finite(runs[:1], {k: v[:1] for k, v in host.items()}, Checkpoints(tmp_path))

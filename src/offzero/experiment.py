@@ -314,6 +314,10 @@ def _check_finite(runs: list[Instance], host: dict, checkpoints) -> None:
     if not ok.all():
         i = int(np.argmin(ok))
         what = "the loss" if not loss_ok[i] else "the parameters"
+        if not loss_ok[i]:  # name the terms that went bad (the call's means of each metric)
+            bad = [k for k, v in host.items() if not k.startswith("_") and np.ndim(v) == 1
+                   and not np.isfinite(v[i])]
+            what += f" ({', '.join(sorted(bad))})"
         last = checkpoints.latest()
         raise RunError(
             f"NaN or inf in {what} of seed {runs[i].seed} (variant {runs[i].variant}) by train step "

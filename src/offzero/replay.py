@@ -267,18 +267,34 @@ def position_weights(buf: ReplayBuffer, eps: float = PRIORITY_EPS) -> jax.Array:
     return jnp.where(valid, buf.priorities + eps, 0.0)
 
 
+def _first_above(cdf: jax.Array, u: jax.Array, weights: jax.Array) -> jax.Array:
+    """Per row, the first index with ``cdf > u`` *and* a positive weight; if there is none (``u``
+    rounded up to the total), the last positive-weight index. ``cdf, weights [R, N]`` (or
+    ``[1, N]``, shared by all rows), ``u [R, 1]``; returns ``[R]``.
+
+    Counting ``cdf <= u`` is the same in exact arithmetic, but XLA's cumsum does not keep a run of
+    zero weights exactly flat on CPU: a zero-weight index (a game slot still being written, a
+    position past a game's end) could be drawn with probability ~1 ulp, and its IS weight is then
+    1/0. Seen once: a 24-entry MiniGrid run drew an empty game slot (BUILD_NOTES, session 8).
+    """
+    positive = weights > 0
+    hit = (cdf > u) & positive
+    last = weights.shape[-1] - 1 - jnp.argmax(positive[:, ::-1], axis=-1)
+    return jnp.where(jnp.any(hit, axis=-1), jnp.argmax(hit, axis=-1), last)
+
+
 def _inverse_cdf(key: chex.PRNGKey, weights: jax.Array, n: int) -> jax.Array:
     """``n`` i.i.d. indices drawn proportionally to ``weights [1, N]`` (zeros are never drawn)."""
-    cdf = jnp.cumsum(weights[0])
-    u = jax.random.uniform(key, (n, 1)) * cdf[-1]
-    return jnp.minimum(jnp.sum(cdf[None, :] <= u, axis=1), weights.shape[1] - 1)
+    cdf = jnp.cumsum(weights, axis=1)
+    u = jax.random.uniform(key, (n, 1)) * cdf[:, -1:]
+    return _first_above(cdf, u, weights)  # [1, N] rows broadcast against u [n, 1]
 
 
 def _inverse_cdf_rows(key: chex.PRNGKey, weights: jax.Array) -> jax.Array:
-    """One index per row of ``weights [B, N]``, drawn proportionally to that row."""
+    """One index per row of ``weights [B, N]``, drawn proportionally to that row (zeros never)."""
     cdf = jnp.cumsum(weights, axis=1)
     u = jax.random.uniform(key, (weights.shape[0], 1)) * cdf[:, -1:]
-    return jnp.minimum(jnp.sum(cdf <= u, axis=1), weights.shape[1] - 1)
+    return _first_above(cdf, u, weights)
 
 
 def sample(
