@@ -87,3 +87,42 @@ def test_resnet_shapes_channel_normalisation_and_action_plane():
     flat = ResNetMuZeroNet(num_actions=2, support_size=10, observation_shape=(4,), channels=4)
     fp = flat.init(jax.random.PRNGKey(0), jnp.zeros((1, 4)), jnp.zeros((1,), jnp.int32))
     assert flat.apply(fp, jnp.ones((2, 4)), method="represent").shape == (2, 16)
+
+
+def test_resnet_batch_norm_running_averages_outside_training_batch_stats_inside():
+    from offzero.loss import apply_train, unroll, unroll_train
+
+    net = ResNetMuZeroNet(num_actions=9, support_size=1, observation_shape=(3, 3, 3), channels=4,
+                          reduced_channels=2, batch_norm=True)
+    variables = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 3, 3, 3)), jnp.zeros((1,), jnp.int32))
+    # 2 + 2 per block in each of represent, dynamics, predict: 8 BatchNorms, torch's init
+    stats = variables["batch_stats"]
+    assert len(jax.tree.leaves(stats)) == 2 * 8
+    obs = jax.random.bernoulli(jax.random.PRNGKey(1), 0.4, (6, 3, 3, 3)).astype(jnp.float32)
+    s = net.apply(variables, obs, method="represent")
+    # outside training: running averages, so a sample's output does not depend on its batch
+    np.testing.assert_allclose(net.apply(variables, obs[:2], method="represent"), s[:2], atol=1e-6)
+    # training mode: batch statistics (the output depends on the batch) and updated averages
+    s_train, new = apply_train(net, variables, obs, method="represent")
+    s_train2, _ = apply_train(net, variables, obs[:2], method="represent")
+    assert not np.allclose(s_train2, s_train[:2], atol=1e-4)
+    mean = new["batch_stats"]["represent_bn"]["mean"]
+    assert float(jnp.max(jnp.abs(mean))) > 0  # was 0: moved by 0.1 x the batch mean
+    x = jnp.transpose(obs, (0, 2, 3, 1))
+    conv = net.apply(variables, x, method=lambda m, y: m.represent_conv(y))
+    np.testing.assert_allclose(mean, 0.1 * conv.mean(axis=(0, 1, 2)), rtol=1e-5, atol=1e-7)
+    assert set(new) == {"params", "batch_stats"}
+    # the training unroll threads the averages through K dynamics steps
+    actions = jnp.array([[0, 1, 2], [3, 4, 5], [6, 7, 8], [0, 0, 0], [1, 1, 1], [2, 2, 2]])
+    out, after = unroll_train(net, new, s_train, actions)
+    assert out.value_logits.shape == (6, 3, 3)
+    before = new["batch_stats"]["dynamics_bn"]["mean"]
+    assert not np.allclose(after["batch_stats"]["dynamics_bn"]["mean"], before)
+    # a net without BatchNorm: unroll_train is exactly unroll, variables unchanged
+    fc = MuZeroNet(num_actions=9, encoding_size=8, support_size=1)
+    fp = fc.init(jax.random.PRNGKey(0), jnp.zeros((1, 27)), jnp.zeros((1,), jnp.int32))
+    s0 = fc.apply(fp, obs.reshape(6, -1), method="represent")
+    out_fc, same = unroll_train(fc, fp, s0, actions)
+    assert same is fp
+    for a, b in zip(out_fc, unroll(fc, fp, s0, actions), strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -66,17 +66,22 @@ def test_decay_schedule_inside_jit():
 
 
 def test_resnet_trains_tictactoe_with_the_simulated_targets():
-    """``network=resnet`` runs the whole loop (search, greedy paths, both unrolls, test games)."""
+    """``network=resnet`` (with its BatchNorm) runs the whole loop (search, greedy paths, both
+    unrolls in training mode, test games) and the running averages move."""
     cfg = resolve(Config(env="tictactoe", network="resnet", resnet_channels=4,
-                         resnet_reduced_channels=2, variant="m0all", steps=24, eval_every=12,
-                         eval_episodes=2, buffer_size=16))
+                         resnet_reduced_channels=2, resnet_batch_norm=True, variant="m0all",
+                         steps=24, eval_every=12, eval_episodes=2, buffer_size=16))
     trainer = make_train(cfg)
+    start = trainer.init(jax.random.PRNGKey(0))
     state, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(0))
     assert state.params["params"]["represent_conv"]["kernel"].shape == (3, 3, 3, 4)
     assert int(metrics["train_step"][-1]) == 24
     for name in ("loss", "value_loss", "sim_value_loss", "sim_policy_loss"):
         assert np.all(np.isfinite(metrics[name])), name
     assert float(np.max(metrics["loss"])) > 0  # (calls without a train step log 0)
+    var = state.params["batch_stats"]["dynamics_bn"]["var"]
+    assert not np.allclose(var, start.params["batch_stats"]["dynamics_bn"]["var"])
+    assert np.all(np.asarray(var) > 0)
 
 
 def _random_policy_return(n, episodes=2000):

@@ -69,11 +69,12 @@ class Config:
     reward_layers: list[int] | None = None
     value_layers: list[int] | None = None
     policy_layers: list[int] | None = None
-    # network=resnet only (defaults: muzero-general's TicTacToe resnet; no BatchNorm).
+    # network=resnet only (defaults: muzero-general's TicTacToe resnet, BatchNorm off).
     resnet_blocks: int = 1  # residual blocks in each of representation, dynamics, prediction
     resnet_channels: int = 16  # channels of the hidden state planes
     resnet_reduced_channels: int = 16  # 1x1-conv channels before the reward/value/policy heads
     resnet_head_layers: list[int] = field(default_factory=lambda: [8])  # heads' hidden layers
+    resnet_batch_norm: bool = False  # muzero-general's BatchNorm after each 3x3 convolution
     # Training.
     batch_size: int | None = None  # positions per train step
     lr_init: float | None = None  # learning rate at step 0

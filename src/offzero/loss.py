@@ -45,13 +45,51 @@ def unroll(net: Network, params, s0: jax.Array, actions: jax.Array) -> Unroll:
         p, v = net.apply(params, s_next, method="predict")
         return s_next, (p, v, reward_logits)
 
-    _, (p, v, r) = jax.lax.scan(step, s0, jnp.swapaxes(actions[:, 1:], 0, 1))
-    p, v, r = (jnp.swapaxes(x, 0, 1) for x in (p, v, r))
+    _, steps = jax.lax.scan(step, s0, jnp.swapaxes(actions[:, 1:], 0, 1))
+    return _assemble(p0, v0, steps)
+
+
+def _assemble(p0: jax.Array, v0: jax.Array, steps: tuple) -> Unroll:
+    """The root's prediction and the scanned steps' ``(p, v, r)`` (step-major) as an Unroll."""
+    p, v, r = (jnp.swapaxes(x, 0, 1) for x in steps)
     return Unroll(
         policy_logits=jnp.concatenate([p0[:, None], p], axis=1),
         value_logits=jnp.concatenate([v0[:, None], v], axis=1),
         reward_logits=jnp.concatenate([jnp.zeros_like(r[:, :1]), r], axis=1),
     )
+
+
+def apply_train(net: Network, variables, *args, method: str):
+    """``net.apply`` in training mode: a net with BatchNorm (a ``batch_stats`` collection)
+    normalises by the batch and returns its updated running averages, as muzero-general's
+    trainer does in ``model.train()``. Returns ``(output, variables)``; a net without batch
+    statistics is applied as is and its variables come back unchanged."""
+    if "batch_stats" not in variables:
+        return net.apply(variables, *args, method=method), variables
+    out, new = net.clone(train=True).apply(variables, *args, method=method, mutable=["batch_stats"])
+    return out, {**variables, **new}
+
+
+def unroll_train(net: Network, variables, s0: jax.Array, actions: jax.Array) -> tuple[Unroll, dict]:
+    """:func:`unroll` in training mode (see :func:`apply_train`): every prediction and dynamics
+    step normalises by the batch and updates the running averages in turn. Returns the unroll
+    and the variables with the updated ``batch_stats``; without them, exactly :func:`unroll`."""
+    if "batch_stats" not in variables:
+        return unroll(net, variables, s0, actions), variables
+    params = {k: v for k, v in variables.items() if k != "batch_stats"}
+    (p0, v0), variables = apply_train(net, variables, s0, method="predict")
+
+    def step(carry, a):
+        s, stats = carry
+        (s_next, reward_logits, _), v = apply_train(net, {**params, "batch_stats": stats}, s, a,
+                                                    method="dynamics")
+        s_next = scale_gradient(s_next, 0.5)
+        (p, val), v = apply_train(net, v, s_next, method="predict")
+        return (s_next, v["batch_stats"]), (p, val, reward_logits)
+
+    (_, stats), steps = jax.lax.scan(step, (s0, variables["batch_stats"]),
+                                     jnp.swapaxes(actions[:, 1:], 0, 1))
+    return _assemble(p0, v0, steps), {**params, "batch_stats": stats}
 
 
 def cross_entropy(target: jax.Array, logits: jax.Array) -> jax.Array:

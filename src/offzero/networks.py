@@ -146,16 +146,25 @@ class TorchConv(nn.Module):
 
 
 class ResidualBlock(nn.Module):
-    """conv3x3 - ReLU - conv3x3, plus the input, then ReLU (muzero-general's ``ResidualBlock``
-    without its BatchNorm layers)."""
+    """conv3x3 - [BN] - ReLU - conv3x3 - [BN], plus the input, then ReLU (muzero-general's
+    ``ResidualBlock``; its BatchNorm layers only with ``batch_norm``)."""
 
     channels: int
+    batch_norm: bool = False
+    train: bool = False
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        out = nn.relu(TorchConv(self.channels, use_bias=False)(x))
-        out = TorchConv(self.channels, use_bias=False)(out)
+        bn = lambda y: torch_batch_norm(self.train)(y) if self.batch_norm else y
+        out = nn.relu(bn(TorchConv(self.channels, use_bias=False)(x)))
+        out = bn(TorchConv(self.channels, use_bias=False)(out))
         return nn.relu(out + x)
+
+
+def torch_batch_norm(train: bool) -> nn.BatchNorm:
+    """PyTorch's ``BatchNorm2d`` defaults on ``[B, H, W, C]``: statistics over batch and board,
+    running averages with torch momentum 0.1 (flax momentum 0.9), eps 1e-5, scale 1, bias 0."""
+    return nn.BatchNorm(use_running_average=not train, momentum=0.9, epsilon=1e-5)
 
 
 class ResNetMuZeroNet(nn.Module):
@@ -167,9 +176,12 @@ class ResNetMuZeroNet(nn.Module):
     min-max scaled per channel over the board, and passed around flat as ``[B, H*W*channels]``.
     The action enters dynamics as one extra plane filled with ``action / num_actions``.
 
-    **Deviation:** muzero-general puts a BatchNorm after every 3x3 convolution (training mode in
-    the trainer, running averages in self-play); this model has none, so its parameters stay one
-    pure tree (no batch statistics to carry through the unroll and the searches).
+    ``batch_norm``: muzero-general's BatchNorm after every 3x3 convolution. The variables then
+    hold a ``batch_stats`` collection beside ``params``. Every method uses the running averages
+    (self-play, searches, bootstrap values), except on ``net.clone(train=True)``, which
+    normalises by the batch and must be applied with ``mutable=["batch_stats"]`` (the trainer's
+    unroll, :func:`offzero.loss.apply_train`). Without it (the default, as in sessions 1-7) the
+    variables are one pure parameter tree.
     """
 
     num_actions: int
@@ -179,16 +191,22 @@ class ResNetMuZeroNet(nn.Module):
     channels: int = 16
     reduced_channels: int = 16
     head_layers: Sequence[int] = (8,)
+    batch_norm: bool = False
+    train: bool = False
 
     def setup(self):
         full = 2 * self.support_size + 1
+        block = lambda: ResidualBlock(self.channels, self.batch_norm, self.train)
+        if self.batch_norm:
+            self.represent_bn = torch_batch_norm(self.train)
+            self.dynamics_bn = torch_batch_norm(self.train)
         self.represent_conv = TorchConv(self.channels, use_bias=False)
-        self.represent_blocks = [ResidualBlock(self.channels) for _ in range(self.blocks)]
+        self.represent_blocks = [block() for _ in range(self.blocks)]
         self.dynamics_conv = TorchConv(self.channels, use_bias=False)
-        self.dynamics_blocks = [ResidualBlock(self.channels) for _ in range(self.blocks)]
+        self.dynamics_blocks = [block() for _ in range(self.blocks)]
         self.reward_conv = TorchConv(self.reduced_channels, kernel=1)
         self.reward_net = MLP(self.head_layers, full)
-        self.predict_blocks = [ResidualBlock(self.channels) for _ in range(self.blocks)]
+        self.predict_blocks = [block() for _ in range(self.blocks)]
         self.value_conv = TorchConv(self.reduced_channels, kernel=1)
         self.value_net = MLP(self.head_layers, full)
         self.policy_conv = TorchConv(self.reduced_channels, kernel=1)
@@ -208,7 +226,8 @@ class ResNetMuZeroNet(nn.Module):
             x = jnp.transpose(obs, (0, 2, 3, 1))
         else:
             x = obs.reshape(obs.shape[0], *self.board, 1)
-        x = nn.relu(self.represent_conv(x))
+        x = self.represent_conv(x)
+        x = nn.relu(self.represent_bn(x) if self.batch_norm else x)
         for block in self.represent_blocks:
             x = block(x)
         return normalize_hidden(x, axis=(1, 2)).reshape(x.shape[0], -1)
@@ -217,7 +236,8 @@ class ResNetMuZeroNet(nn.Module):
         x = self._planes(s)
         plane = jnp.broadcast_to(
             (action.astype(jnp.float32) / self.num_actions)[:, None, None, None], (*x.shape[:3], 1))
-        x = nn.relu(self.dynamics_conv(jnp.concatenate([x, plane], axis=-1)))
+        x = self.dynamics_conv(jnp.concatenate([x, plane], axis=-1))
+        x = nn.relu(self.dynamics_bn(x) if self.batch_norm else x)
         for block in self.dynamics_blocks:
             x = block(x)
         reward_logits = self.reward_net(self.reward_conv(x).reshape(x.shape[0], -1))

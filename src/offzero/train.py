@@ -29,7 +29,7 @@ from offzero.config import DECAY_BOUNDARIES, Config, base_weights, decays, updat
 from offzero.envs import make as make_env
 from offzero.envs.opponents import get_opponent
 from offzero.greedy_path import extend_greedy_path, greedy_path
-from offzero.loss import normalise_weights, trajectory_loss, unroll
+from offzero.loss import apply_train, normalise_weights, trajectory_loss, unroll_train
 from offzero.networks import MuZeroNet, Network, ResNetMuZeroNet
 from offzero.search import (
     QTRANSFORMS,
@@ -83,6 +83,7 @@ def make_network(cfg: Config, num_actions: int, observation_shape: tuple[int, ..
             channels=cfg.resnet_channels,
             reduced_channels=cfg.resnet_reduced_channels,
             head_layers=tuple(cfg.resnet_head_layers),
+            batch_norm=cfg.resnet_batch_norm,
         )
     return MuZeroNet(
         num_actions=num_actions,
@@ -257,9 +258,12 @@ def make_train(cfg: Config) -> Trainer:
         return support_to_scalar(value_logits, cfg.support_size)
 
     def loss_fn(params, obs, tg: targets.Targets, sim, is_weight, weights):
-        s0 = net.apply(params, obs, method="represent")
+        # Training mode: a net with BatchNorm normalises by the batch here (and only here), and
+        # its running averages are threaded through and returned (without: plain applies).
+        s0, variables = apply_train(net, params, obs, method="represent")
         losses = dict(support_size=cfg.support_size, value_loss_weight=cfg.value_loss_weight)
-        real = trajectory_loss(unroll(net, params, s0, tg.actions), tg.value, tg.reward,
+        real_unroll, variables = unroll_train(net, variables, s0, tg.actions)
+        real = trajectory_loss(real_unroll, tg.value, tg.reward,
                                tg.policy, tg.grad_scale, **losses)
         w = normalise_weights(weights)
         per_sample = w[0] * real.value + w[1] * real.policy
@@ -268,9 +272,9 @@ def make_train(cfg: Config) -> Trainer:
             policy_loss=jnp.mean(real.policy_ce),
         )
         if sim is not None:  # the greedy-path unroll from the same representation
+            sim_unroll, variables = unroll_train(net, variables, s0, sim.actions)
             simulated = trajectory_loss(
-                unroll(net, params, s0, sim.actions), sim.value, sim.reward, sim.policy,
-                jnp.full((B,), float(K)), **losses)
+                sim_unroll, sim.value, sim.reward, sim.policy, jnp.full((B,), float(K)), **losses)
             per_sample = per_sample + w[2] * simulated.value + w[3] * simulated.policy
             metrics.update(
                 sim_value_loss=jnp.mean(simulated.value_ce),
@@ -279,7 +283,7 @@ def make_train(cfg: Config) -> Trainer:
                 z0_gap=jnp.mean(jnp.abs(sim.value[:, 0] - tg.value[:, 0])),
             )
         loss = jnp.mean(is_weight * per_sample)
-        return loss, (real.predicted_values, dict(metrics, loss=loss))
+        return loss, (real.predicted_values, dict(metrics, loss=loss), variables.get("batch_stats"))
 
     def train_step(ts: TrainState, key):
         k_sample, k_target = jax.random.split(key)
@@ -293,10 +297,12 @@ def make_train(cfg: Config) -> Trainer:
         weights = weights_at(cfg, ts.weights, ts.decay, ts.train_step)
         sim = (offpolicy.from_extras(replay.gather_extras(buf, g, pos)) if uses_offpolicy
                else None)
-        grads, (pred_v, metrics) = jax.grad(loss_fn, has_aux=True)(
+        grads, (pred_v, metrics, batch_stats) = jax.grad(loss_fn, has_aux=True)(
             ts.params, buf.obs[g, pos], tg, sim, is_weight, weights)
         updates, opt_state = tx.update(grads, ts.opt_state, ts.params)
         params = optax.apply_updates(ts.params, updates)
+        if batch_stats is not None:  # running averages: replaced, never optimised
+            params = dict(params, batch_stats=batch_stats)
         priority = jnp.abs(pred_v - tg.value) ** cfg.per_alpha
         do = replay.can_sample(buf) & (ts.train_step < cfg.steps)
         keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(do, a, b), new, old)
