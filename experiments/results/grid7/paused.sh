@@ -1,7 +1,7 @@
 #!/bin/bash
 # Run "$@" with the grid sweep stopped (SIGSTOP), logging the pause to runs/grid7-pauses.log.
 cd /work/main
-pg=$(pgrep -f "runs/grid7.sh" | head -1)
+pg=$(pgrep -f "runs/grid7-c[p]2.sh\|runs/grid7.sh" | head -1)
 pids=$(pgrep -f "experiments/sweep.py out=runs/grid7")
 t0=$(date +%s.%N)
 kill -STOP $pids
