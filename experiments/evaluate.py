@@ -103,32 +103,22 @@ def main(argv: list[str]) -> int:
     import jax
     import numpy as np
 
-    from offzero.checkpoint import CheckpointError, Checkpoints
+    from offzero.checkpoint import CheckpointError
     from offzero.distributed import put_global
-    from offzero.experiment import entry_arrays, evaluation_keys, instances, per_entry, run_sharding
-    from offzero.train import make_train
+    from offzero.experiment import evaluation_keys, per_entry, restore_newest
 
-    trainer = make_train(cfg)
-    # a run.py run (one variant, possibly custom weights) or a sweep cell, as the runner built it
-    runs = instances(cfg, None if variants == [cfg.variant] else variants)
-    keys, weights, decay = entry_arrays(runs)
-    like = jax.eval_shape(jax.vmap(trainer.init), keys, weights, decay)
-    checkpoints = Checkpoints(run_dir)
     try:
-        call, state = checkpoints.restore(like)
+        trainer, runs, keys, call, state, sharding = restore_newest(cfg, run_dir, variants)
     except CheckpointError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    finally:
-        checkpoints.close()
     if opts["same_keys"]:
         test_keys = evaluation_keys(keys, call - 1)
     else:
         test_keys = jax.vmap(lambda k: jax.random.fold_in(k, EVAL_KEY_OFFSET + opts["eval_seed"]))(
             keys)
-    sharding = run_sharding(cfg, len(runs))
     if sharding is not None:
-        state, test_keys = put_global((state, test_keys), sharding)
+        test_keys = put_global(test_keys, sharding)
     results = jax.tree.map(np.asarray, per_entry(trainer.evaluate, sharding)(state, test_keys))
 
     steps = np.asarray(state.train_step)

@@ -252,6 +252,35 @@ def per_entry(fn: Callable, sharding: jax.sharding.NamedSharding | None, **jit_k
     return jax.jit(batched, **jit_kwargs)
 
 
+class Restored(NamedTuple):
+    """A run restored from its newest checkpoint (see :func:`restore_newest`)."""
+
+    trainer: object  # offzero.train.Trainer
+    runs: list[Instance]  # the entries of the (seed x variant) axis, in the runner's order
+    keys: jax.Array  # [entries, 2] their PRNG keys
+    call: int  # the checkpoint's call number
+    state: object  # the TrainState, entries on the leading axis (sharded where the run was)
+    sharding: jax.sharding.NamedSharding | None
+
+
+def restore_newest(cfg: Config, run_dir: Path, variants: list[str]) -> Restored:
+    """Rebuilds a ``run.py`` run or a sweep cell of ``variants`` as the runner built it and
+    restores its newest checkpoint (``CheckpointError`` if it is corrupt or does not match)."""
+    trainer = make_train(cfg)
+    runs = instances(cfg, None if variants == [cfg.variant] else variants)
+    keys, weights, decay = entry_arrays(runs)
+    like = jax.eval_shape(jax.vmap(trainer.init), keys, weights, decay)
+    checkpoints = Checkpoints(run_dir)
+    try:
+        call, state = checkpoints.restore(like)
+    finally:
+        checkpoints.close()
+    sharding = run_sharding(cfg, len(runs))
+    if sharding is not None:
+        state = put_global(state, sharding)
+    return Restored(trainer, runs, keys, call, state, sharding)
+
+
 def evaluation_keys(keys: jax.Array, call: jax.Array | int) -> jax.Array:
     """``[entries, 2]`` the keys of the test games played after call ``call`` (0-based) of a run
     whose entries have the PRNG keys ``keys``; the state saved by checkpoint ``c`` was evaluated
