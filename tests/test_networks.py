@@ -1,3 +1,4 @@
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -87,6 +88,34 @@ def test_resnet_shapes_channel_normalisation_and_action_plane():
     flat = ResNetMuZeroNet(num_actions=2, support_size=10, observation_shape=(4,), channels=4)
     fp = flat.init(jax.random.PRNGKey(0), jnp.zeros((1, 4)), jnp.zeros((1,), jnp.int32))
     assert flat.apply(fp, jnp.ones((2, 4)), method="represent").shape == (2, 16)
+
+
+@pytest.mark.parametrize("action_plane", ["scalar", "onehot"])
+def test_resnet_action_plane(action_plane):
+    """Dynamics' first convolution sees the hidden state and one plane for the action:
+    ``action / A`` everywhere (muzero-general) or 1 on the action's cell (onehot)."""
+    net = ResNetMuZeroNet(num_actions=9, support_size=1, observation_shape=(3, 3, 3),
+                          action_plane=action_plane)
+    params = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 3, 3, 3)), jnp.zeros((1,), jnp.int32))
+    s = jax.random.uniform(jax.random.PRNGKey(1), (2, 3 * 3 * 16))
+    seen = []
+
+    def record(next_fun, args, kwargs, context):
+        if context.module.name == "dynamics_conv":
+            seen.append(args[0])
+        return next_fun(*args, **kwargs)
+
+    with nn.intercept_methods(record):
+        net.apply(params, s, jnp.array([4, 6]), method="dynamics")
+    (x,) = seen
+    assert x.shape == (2, 3, 3, 17)
+    np.testing.assert_array_equal(x[..., :16], s.reshape(2, 3, 3, 16))
+    if action_plane == "scalar":
+        np.testing.assert_allclose(x[0, ..., 16], np.full((3, 3), 4 / 9), rtol=1e-6)
+        np.testing.assert_allclose(x[1, ..., 16], np.full((3, 3), 6 / 9), rtol=1e-6)
+    else:
+        np.testing.assert_array_equal(x[0, ..., 16], [[0, 0, 0], [0, 1, 0], [0, 0, 0]])
+        np.testing.assert_array_equal(x[1, ..., 16], [[0, 0, 0], [0, 0, 0], [1, 0, 0]])
 
 
 def test_resnet_batch_norm_running_averages_outside_training_batch_stats_inside():

@@ -75,6 +75,9 @@ class Config:
     resnet_reduced_channels: int = 16  # 1x1-conv channels before the reward/value/policy heads
     resnet_head_layers: list[int] = field(default_factory=lambda: [8])  # heads' hidden layers
     resnet_batch_norm: bool = False  # muzero-general's BatchNorm after each 3x3 convolution
+    # How dynamics sees the action: scalar (muzero-general: a plane of action / A) | onehot (a
+    # plane with 1 on the action's cell, as the MuZero paper encodes board moves; tictactoe only)
+    resnet_action_plane: str = "scalar"
     # Training.
     batch_size: int | None = None  # positions per train step
     lr_init: float | None = None  # learning rate at step 0
@@ -205,6 +208,10 @@ def _validate(c: Config) -> None:
     _check(0 <= c.per_alpha <= 1, f"per_alpha={c.per_alpha} is out of range; allowed: [0, 1]")
     _check(c.network in ("fc", "resnet"),
            f"network={c.network!r} is unknown; allowed: fc, resnet")
+    _check(c.resnet_action_plane in ("scalar", "onehot"),
+           f"resnet_action_plane={c.resnet_action_plane!r} is unknown; allowed: scalar, onehot")
+    _check(c.resnet_action_plane == "scalar" or c.env == "tictactoe",
+           f"resnet_action_plane=onehot needs one action per board cell (env=tictactoe), not env={c.env}")
     for key in ("resnet_blocks", "resnet_channels", "resnet_reduced_channels"):
         _check(getattr(c, key) >= 1, f"{key}={getattr(c, key)} is out of range; allowed: >= 1")
     _check(c.qtransform in QTRANSFORMS,

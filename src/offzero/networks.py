@@ -151,6 +151,7 @@ class ResidualBlock(nn.Module):
 
     channels: int
     batch_norm: bool = False
+    action_plane: str = "scalar"  # scalar | onehot
     train: bool = False
 
     @nn.compact
@@ -174,7 +175,9 @@ class ResNetMuZeroNet(nn.Module):
     Observations ``[C, H, W]`` are used as planes; flat ones ``[D]`` as one plane of 1 x D, as
     muzero-general shapes Cartpole and the grid. The hidden state is ``[H, W, channels]``,
     min-max scaled per channel over the board, and passed around flat as ``[B, H*W*channels]``.
-    The action enters dynamics as one extra plane filled with ``action / num_actions``.
+    The action enters dynamics as one extra plane: filled with ``action / num_actions``
+    (``action_plane="scalar"``, muzero-general's), or 1 on the action's cell and 0 elsewhere
+    (``"onehot"``, the MuZero paper's encoding of a board move; needs ``num_actions = H * W``).
 
     ``batch_norm``: muzero-general's BatchNorm after every 3x3 convolution. The variables then
     hold a ``batch_stats`` collection beside ``params``. Every method uses the running averages
@@ -192,6 +195,7 @@ class ResNetMuZeroNet(nn.Module):
     reduced_channels: int = 16
     head_layers: Sequence[int] = (8,)
     batch_norm: bool = False
+    action_plane: str = "scalar"  # scalar | onehot
     train: bool = False
 
     def setup(self):
@@ -234,8 +238,15 @@ class ResNetMuZeroNet(nn.Module):
 
     def dynamics(self, s: jax.Array, action: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         x = self._planes(s)
-        plane = jnp.broadcast_to(
-            (action.astype(jnp.float32) / self.num_actions)[:, None, None, None], (*x.shape[:3], 1))
+        if self.action_plane == "onehot":
+            if self.num_actions != math.prod(self.board):
+                raise ValueError(f"action_plane='onehot' needs one action per cell of the "
+                                 f"{self.board} board, not {self.num_actions} actions")
+            plane = jax.nn.one_hot(action, self.num_actions).reshape(*x.shape[:3], 1)
+        else:
+            plane = jnp.broadcast_to(
+                (action.astype(jnp.float32) / self.num_actions)[:, None, None, None],
+                (*x.shape[:3], 1))
         x = self.dynamics_conv(jnp.concatenate([x, plane], axis=-1))
         x = nn.relu(self.dynamics_bn(x) if self.batch_norm else x)
         for block in self.dynamics_blocks:

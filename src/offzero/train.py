@@ -84,6 +84,7 @@ def make_network(cfg: Config, num_actions: int, observation_shape: tuple[int, ..
             reduced_channels=cfg.resnet_reduced_channels,
             head_layers=tuple(cfg.resnet_head_layers),
             batch_norm=cfg.resnet_batch_norm,
+            action_plane=cfg.resnet_action_plane,
         )
     return MuZeroNet(
         num_actions=num_actions,
