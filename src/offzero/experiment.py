@@ -265,7 +265,11 @@ class Restored(NamedTuple):
 
 def restore_newest(cfg: Config, run_dir: Path, variants: list[str]) -> Restored:
     """Rebuilds a ``run.py`` run or a sweep cell of ``variants`` as the runner built it and
-    restores its newest checkpoint (``CheckpointError`` if it is corrupt or does not match)."""
+    restores its newest checkpoint (``CheckpointError`` if it is corrupt or does not match).
+
+    Call ``distributed.configure_cpu_devices`` with the run's ``cpu_devices`` before JAX starts,
+    as the runner does: the checkpoint's arrays are laid out over those devices.
+    """
     trainer = make_train(cfg)
     runs = instances(cfg, None if variants == [cfg.variant] else variants)
     keys, weights, decay = entry_arrays(runs)
