@@ -11,8 +11,16 @@ test noise unless ``eval_noise=false``) and classifies each of MuZero's moves wi
   it loses (in TicTacToe: letting the opponent build a fork);
 - ``moves``: MuZero's moves, the denominator of the three rates.
 
-Prints, per seed, the loss rate and each kind of blunder per game and per move. ``out=FILE``
-writes them as JSON (never over an existing file).
+It then asks the model what it knows about those threats. Over every position with X (MuZero) to
+move, two or three marks each, no win for X and exactly one threat by O, it predicts the reward
+of O's winning move (a real win is 20; the support caps what the head can say, ``support_cap``):
+
+- ``reward_win_1``: one step from the real position after X's (non-blocking) move;
+- ``reward_win_2``: two imagined steps from the position before it, as the search sees it;
+- ``reward_other_1`` / ``reward_other_2``: the same for O's other moves (truly 0).
+
+Prints, per seed, the loss rate, each kind of blunder per game and per move, and the model's
+rewards. ``out=FILE`` writes them as JSON (never over an existing file).
 """
 
 from __future__ import annotations
@@ -81,6 +89,33 @@ def classify(boards, actions, movers, mask):
                 missed_block=int(missed_block.sum()),
                 other_blunder=int((blunder & ~missed_win & ~missed_block).sum()),
                 lost_position=int((ours & (before_value < 0)).sum()))
+
+
+def threat_positions():
+    """Index arrays of the model check: boards ``[P, 9]`` (X to move, one O threat, no X win),
+    their threat cell ``[P]``, and every (board, X's non-blocking move a, O's move b) ``[Q, 3]``."""
+    import itertools
+
+    import numpy as np
+
+    from offzero.envs.tictactoe import LINES
+
+    boards = []
+    for n in (2, 3):
+        for xs in itertools.combinations(range(9), n):
+            for os_ in itertools.combinations([c for c in range(9) if c not in xs], n):
+                b = np.zeros(9, np.int8)
+                b[list(xs)], b[list(os_)] = 1, -1
+                sums = b[LINES].sum(-1)
+                if (np.abs(sums) == 3).any() or (sums == 2).any() or (sums == -2).sum() != 1:
+                    continue
+                boards.append(b)
+    boards = np.asarray(boards)
+    line = LINES[np.argmax(boards[:, LINES].sum(-1) == -2, axis=-1)]  # [P, 3]
+    threat = np.where(np.take_along_axis(boards, line, 1) == 0, line, -1).max(-1)
+    triples = [(i, a, b) for i, board in enumerate(boards) for a in range(9) for b in range(9)
+               if board[a] == 0 and a != threat[i] and board[b] == 0 and b != a]
+    return boards, threat, np.asarray(triples, np.int32)
 
 
 def main(argv: list[str]) -> int:
@@ -158,22 +193,58 @@ def main(argv: list[str]) -> int:
         test_keys = put_global(test_keys, sharding)
     rec = per_entry(play, sharding)(state.params, test_keys)
     boards, actions, movers, mask, lost = (np.swapaxes(np.asarray(x), 1, 2) for x in rec)
+
+    from offzero.support import h_inv, support_to_scalar
+
+    net = trainer.net
+    positions, threat, triples = threat_positions()
+    i, a, b = (jnp.asarray(triples[:, k]) for k in range(3))
+    after = positions[triples[:, 0]].copy()
+    after[np.arange(len(triples)), triples[:, 1]] = 1  # X's move, for real
+    is_win = jnp.asarray(triples[:, 2] == threat[triples[:, 0]])
+    observe = lambda bs, player: jax.vmap(lambda x: env.state_from(x, player).observation)(
+        jnp.asarray(bs))
+
+    def model_rewards(params):
+        reward = lambda s, act: support_to_scalar(
+            net.apply(params, s, act, method="dynamics")[1], cfg.support_size)
+        s0 = net.apply(params, observe(positions, 0), method="represent")
+        s1, _, _ = net.apply(params, s0[i], a, method="dynamics")  # imagined X move
+        r2 = reward(s1, b)
+        r1 = reward(net.apply(params, observe(after, 1), method="represent"), b)
+        mean = lambda r, m: jnp.sum(jnp.where(m, r, 0.0)) / jnp.sum(m)
+        return dict(reward_win_1=mean(r1, is_win), reward_other_1=mean(r1, ~is_win),
+                    reward_win_2=mean(r2, is_win), reward_other_2=mean(r2, ~is_win))
+
+    model = jax.tree.map(np.asarray, per_entry(model_rewards, sharding)(state.params))
+    cap = float(h_inv(jnp.float32(cfg.support_size)))
     report = {"run_dir": str(run_dir), "checkpoint": int(call), "games": n, "eval_noise": noise,
-              "seeds": []}
-    print(f"{run_dir}: checkpoint {call}, {n} games per seed, eval_noise={noise}")
-    print("seed  loss   per game: missed_win missed_block other_blunder | per move: same")
+              "support_cap": cap, "threat_positions": len(positions), "seeds": []}
+    print(f"{run_dir}: checkpoint {call}, {n} games per seed, eval_noise={noise}; model check over "
+          f"{len(positions)} threat positions (rewards up to {cap:.2f})")
+    print("seed  loss   per game: missed_win missed_block other_blunder | per move: same | "
+          "O's win reward 1 step (others) / 2 steps (others)")
     for i, r in enumerate(runs):
         c = classify(boards[i], actions[i], movers[i], mask[i])
-        c.update(seed=r.seed, loss_rate=float(lost[i].any(-1).mean()))
+        c.update(seed=r.seed, loss_rate=float(lost[i].any(-1).mean()),
+                 **{k: float(v[i]) for k, v in model.items()})
         report["seeds"].append(c)
         per_game = [c[k] / n for k in ("missed_win", "missed_block", "other_blunder")]
         per_move = [c[k] / max(c["moves"], 1) for k in ("missed_win", "missed_block", "other_blunder")]
         print(f"{r.seed:>4}  {c['loss_rate']:.3f}   " + "  ".join(f"{x:.3f}" for x in per_game)
-              + "  |  " + "  ".join(f"{x:.3f}" for x in per_move))
+              + "  |  " + "  ".join(f"{x:.3f}" for x in per_move)
+              + f"  |  {c['reward_win_1']:.2f} ({c['reward_other_1']:.2f}) / "
+              f"{c['reward_win_2']:.2f} ({c['reward_other_2']:.2f})")
     total = {k: sum(s[k] for s in report["seeds"]) for k in
              ("moves", "missed_win", "missed_block", "other_blunder")}
-    print("all   " + f"{np.mean([s['loss_rate'] for s in report['seeds']]):.3f}   " + "  ".join(
-        f"{total[k] / (n * len(runs)):.3f}" for k in ("missed_win", "missed_block", "other_blunder")))
+    seeds = report["seeds"]
+    avg = lambda k: np.mean([x[k] for x in seeds])
+    print("all   " + f"{avg('loss_rate'):.3f}   " + "  ".join(
+        f"{total[k] / (n * len(runs)):.3f}" for k in ("missed_win", "missed_block", "other_blunder"))
+        + "  |  " + "  ".join(f"{total[k] / max(total['moves'], 1):.3f}"
+                              for k in ("missed_win", "missed_block", "other_blunder"))
+        + f"  |  {avg('reward_win_1'):.2f} ({avg('reward_other_1'):.2f}) / "
+        f"{avg('reward_win_2'):.2f} ({avg('reward_other_2'):.2f})")
     if opts["out"]:
         with open(opts["out"], "x") as fh:
             json.dump(report, fh, indent=2)

@@ -49,3 +49,20 @@ def test_counts_only_muzeros_moves_of_running_games():
     counts = _classify([(BLOCK_AT_5, 8), (BLOCK_AT_5, 8), (FORK, 6)],
                        movers=[[1], [0], [0]], mask=[[True], [False], [True]])
     assert counts == dict(moves=1, missed_win=0, missed_block=0, other_blunder=1, lost_position=0)
+
+
+def test_threat_positions():
+    from offzero.envs.tictactoe import LINES
+
+    boards, threat, triples = ttt_probe.threat_positions()
+    assert len(boards) > 100 and boards.shape[1] == 9
+    assert BLOCK_AT_5 in boards.tolist() and WIN_AT_2 not in boards.tolist()
+    for board, cell in zip(boards, threat, strict=True):
+        sums = board[LINES].sum(-1)
+        assert (sums == -2).sum() == 1 and not (sums == 2).any() and board.sum() == 0
+        assert board[cell] == 0 and cell in LINES[np.argmax(sums == -2)]
+    i, a, b = triples.T
+    assert (boards[i, a] == 0).all() and (boards[i, b] == 0).all() and (a != b).all()
+    assert (a != threat[i]).all()  # X's move never blocks
+    k = boards.tolist().index(BLOCK_AT_5)
+    assert sorted(a[i == k].tolist()) == [1] * 4 + [2] * 4 + [7] * 4 + [8] * 4
