@@ -11,7 +11,7 @@ import pytest
 
 from offzero.checkpoint import CheckpointError
 from offzero.config import Config, resolve
-from offzero.experiment import run_experiment, steps_until_solved
+from offzero.experiment import run_experiment, saved_config, steps_until_solved
 
 RUN = [sys.executable, str(Path(__file__).parents[1] / "experiments" / "run.py")]
 SMALL = dict(env="minigrid", n=3, steps=60, eval_every=20, eval_episodes=4, checkpoint_every=20,
@@ -244,3 +244,18 @@ def test_non_finite_loss_names_the_entry_and_the_terms(tmp_path):
                                        r"m0offv\) by train step 400; .* checkpoint is none"):
         _check_finite(runs, host, Checkpoints(tmp_path))
     _check_finite(runs[:1], {k: v[:1] for k, v in host.items()}, Checkpoints(tmp_path))
+
+
+def test_saved_config_fills_keys_added_since_as_older_runs_ran(tmp_path):
+    """A run written before a key existed resumes and re-evaluates as it ran (resume=true
+    compares every key of the saved config with today's)."""
+    from offzero.overrides import config_to_dict
+
+    today = config_to_dict(resolve(Config(env="tictactoe")))
+    added = ("cpu_devices", "network", "resnet_blocks", "resnet_channels",
+             "resnet_reduced_channels", "resnet_head_layers", "resnet_batch_norm",
+             "resnet_action_plane")
+    old = {k: v for k, v in today.items() if k not in added}
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    saved = saved_config(tmp_path)
+    assert saved == dict(today, cpu_devices=1)

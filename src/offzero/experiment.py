@@ -80,7 +80,7 @@ def saved_config(out_dir: Path) -> dict:
     # runs from before network= existed used the fully connected model, today's default
     defaults = Config()
     for key in ("network", "resnet_blocks", "resnet_channels", "resnet_reduced_channels",
-                "resnet_head_layers", "resnet_batch_norm"):
+                "resnet_head_layers", "resnet_batch_norm", "resnet_action_plane"):
         saved.setdefault(key, getattr(defaults, key))
     return saved
 
