@@ -34,7 +34,9 @@ SMALL = dict(env="minigrid", n=3, steps=60, eval_every=20, eval_episodes=4, chec
     (["offpolicy_path=k"], "offpolicy_path='k' is unknown; allowed: full, unroll"),
     (["qtransform=minmax"], "qtransform='minmax' is unknown; allowed: parent_siblings, "
                             "tree_minmax, tree_minmax_root"),
-    (["resnet_action_plane=onehot"], "resnet_action_plane=onehot needs one action per board cell"),
+    (["network=resnet", "resnet_action_plane=onehot"],
+     "resnet_action_plane=onehot needs one action per board cell"),
+    (["resnet_batch_norm=true"], "resnet_batch_norm=True applies only to network=resnet"),
     (["cpu_devices=-1"], "cpu_devices=-1 is out of range"),
     (["seeds=3", "cpu_devices=2"], "cpu_devices=2 does not divide the 3 seeds x variants"),
     (["resume=true"], "resume=true needs out="),

@@ -137,6 +137,10 @@ PRESETS: dict[str, dict] = {
 }
 
 
+RESNET_KEYS = ("resnet_blocks", "resnet_channels", "resnet_reduced_channels", "resnet_head_layers",
+               "resnet_batch_norm", "resnet_action_plane")
+
+
 class ConfigError(ValueError):
     """A user-facing configuration error (one line, names the key and the allowed values)."""
 
@@ -208,6 +212,11 @@ def _validate(c: Config) -> None:
     _check(0 <= c.per_alpha <= 1, f"per_alpha={c.per_alpha} is out of range; allowed: [0, 1]")
     _check(c.network in ("fc", "resnet"),
            f"network={c.network!r} is unknown; allowed: fc, resnet")
+    if c.network != "resnet":
+        defaults = Config()
+        for key in RESNET_KEYS:
+            _check(getattr(c, key) == getattr(defaults, key),
+                   f"{key}={getattr(c, key)} applies only to network=resnet, not network={c.network}")
     _check(c.resnet_action_plane in ("scalar", "onehot"),
            f"resnet_action_plane={c.resnet_action_plane!r} is unknown; allowed: scalar, onehot")
     _check(c.resnet_action_plane == "scalar" or c.env == "tictactoe",

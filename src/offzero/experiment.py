@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from offzero.checkpoint import Checkpoints
-from offzero.config import Config, base_weights, updates_per_move
+from offzero.config import RESNET_KEYS, Config, base_weights, updates_per_move
 from offzero.distributed import is_primary, multi_process, put_global, to_host
 from offzero.overrides import config_to_dict
 from offzero.train import decay_mask, make_train
@@ -79,8 +79,7 @@ def saved_config(out_dir: Path) -> dict:
     saved.setdefault("cpu_devices", 1)  # runs from before the key existed used XLA's one device
     # runs from before network= existed used the fully connected model, today's default
     defaults = Config()
-    for key in ("network", "resnet_blocks", "resnet_channels", "resnet_reduced_channels",
-                "resnet_head_layers", "resnet_batch_norm", "resnet_action_plane"):
+    for key in ("network", *RESNET_KEYS):
         saved.setdefault(key, getattr(defaults, key))
     return saved
 

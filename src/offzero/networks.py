@@ -151,7 +151,6 @@ class ResidualBlock(nn.Module):
 
     channels: int
     batch_norm: bool = False
-    action_plane: str = "scalar"  # scalar | onehot
     train: bool = False
 
     @nn.compact
