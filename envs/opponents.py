@@ -77,41 +77,50 @@ def expert(state: State, key: jax.Array) -> jax.Array:
     return jnp.where(jnp.any(win), win_cell, action).astype(jnp.int32)
 
 
+_WINNING = [tuple(line) for line in LINES.tolist()]
+
+
+def _has_line(board: tuple[int, ...], mark: int) -> bool:
+    return any(board[a] == board[b] == board[c] == mark for a, b, c in _WINNING)
+
+
+def _children(board: tuple[int, ...], mark: int):
+    for c in range(9):
+        if board[c] == 0:
+            yield board[:c] + (mark,) + board[c + 1:]
+
+
+@functools.cache
+def _score(board: tuple[int, ...], mark: int) -> int:
+    """Value of ``board`` to ``mark``, who is to move (the opponent moved last)."""
+    empties = board.count(0)
+    if _has_line(board, -mark):
+        return -(1 + empties)
+    if empties == 0:
+        return 0
+    return max(-_score(child, -mark) for child in _children(board, mark))
+
+
+def _decode(code: int) -> tuple[int, ...]:
+    """The board of a ``board_code``."""
+    digits = [(code // 3**c) % 3 for c in range(9)]
+    return tuple(0 if d == 0 else (1 if d == 1 else -1) for d in digits)
+
+
 def _negamax_table() -> np.ndarray:
-    winning = [tuple(line) for line in LINES.tolist()]
-
-    def has_line(board: tuple[int, ...], mark: int) -> bool:
-        return any(board[a] == board[b] == board[c] == mark for a, b, c in winning)
-
-    @functools.cache
-    def score(board: tuple[int, ...], mark: int) -> int:
-        """Value of ``board`` to ``mark``, who is to move (the opponent moved last)."""
-        empties = board.count(0)
-        if has_line(board, -mark):
-            return -(1 + empties)
-        if empties == 0:
-            return 0
-        return max(-score(child, -mark) for child in _children(board, mark))
-
-    def _children(board: tuple[int, ...], mark: int):
-        for c in range(9):
-            if board[c] == 0:
-                yield board[:c] + (mark,) + board[c + 1:]
-
     table = np.zeros((3**9, 9), dtype=bool)
     for code in range(3**9):
-        digits = [(code // 3**c) % 3 for c in range(9)]
-        board = tuple(0 if d == 0 else (1 if d == 1 else -1) for d in digits)
+        board = _decode(code)
         legal = np.array([v == 0 for v in board])
         balance = sum(board)
         mark = 1 if balance == 0 else -1
-        if balance not in (0, 1) or has_line(board, 1) or has_line(board, -1) or not legal.any():
+        if balance not in (0, 1) or _has_line(board, 1) or _has_line(board, -1) or not legal.any():
             table[code] = legal  # unreachable or finished: any legal cell
             continue
         scores = np.full(9, -100)
         for c in np.flatnonzero(legal):
             child = board[:c] + (mark,) + board[c + 1:]
-            scores[c] = -score(child, -mark)
+            scores[c] = -_score(child, -mark)
         table[code] = scores == scores.max()
     return table
 
@@ -122,10 +131,22 @@ def minimax_table() -> np.ndarray:
     return _negamax_table()
 
 
+@functools.cache
+def minimax_values() -> np.ndarray:
+    """Perfect-play value ``[3**9]`` int8 of each board to the player to move (X when the marks
+    are even, else O): +1 a win, 0 a draw, -1 a loss; 0 for boards no game reaches."""
+    values = np.zeros(3**9, np.int8)
+    for code in range(3**9):
+        board = _decode(code)
+        if sum(board) in (0, 1):
+            values[code] = np.sign(_score(board, 1 if sum(board) == 0 else -1))
+    return values
+
+
 def board_code(board: jax.Array) -> jax.Array:
-    """Base-3 code of a board ``[9]`` of {-1, 0, +1}: digit 0 empty, 1 for +1, 2 for -1."""
+    """Base-3 code of boards ``[..., 9]`` of {-1, 0, +1}: digit 0 empty, 1 for +1, 2 for -1."""
     digits = jnp.where(board == 1, 1, jnp.where(board == -1, 2, 0)).astype(jnp.int32)
-    return jnp.sum(digits * jnp.asarray(3 ** np.arange(9), jnp.int32))
+    return digits @ jnp.asarray(3 ** np.arange(9), jnp.int32)
 
 
 def minimax(state: State, key: jax.Array) -> jax.Array:

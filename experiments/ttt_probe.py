@@ -3,7 +3,7 @@
 Restores every seed of a TicTacToe run from its newest checkpoint, plays ``games`` test games per
 seed against the expert exactly as the evaluation does (MuZero first, temperature 0, the run's
 test noise unless ``eval_noise=false``) and classifies each of MuZero's moves with perfect play
-(``opponents.minimax_table``):
+(``opponents.minimax_values``):
 
 - ``missed_win``: MuZero could win at once and did not;
 - ``missed_block``: the expert threatened to win at once, MuZero could not win, and did not block;
@@ -26,7 +26,6 @@ rewards. ``out=FILE`` writes them as JSON (never over an existing file).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import sys
 from pathlib import Path
@@ -34,42 +33,16 @@ from pathlib import Path
 KEYS = {"games": 256, "eval_noise": None, "eval_seed": 0, "out": ""}
 
 
-def _negamax_values():
-    """Value ``[3**9]`` of each board to the player to move: +1 win, 0 draw, -1 loss."""
-    import numpy as np
-
-    from offzero.envs.tictactoe import LINES
-
-    lines = [tuple(line) for line in LINES.tolist()]
-
-    @functools.cache
-    def value(board: tuple[int, ...], mark: int) -> int:
-        if any(board[a] == board[b] == board[c] == -mark for a, b, c in lines):
-            return -1
-        if 0 not in board:
-            return 0
-        return max(-value(board[:c] + (mark,) + board[c + 1:], -mark) for c in range(9)
-                   if board[c] == 0)
-
-    table = np.zeros(3**9, np.int8)
-    for code in range(3**9):
-        board = tuple(0 if d == 0 else (1 if d == 1 else -1)
-                      for d in ((code // 3**c) % 3 for c in range(9)))
-        balance = sum(board)
-        if balance in (0, 1):
-            table[code] = value(board, 1 if balance == 0 else -1)
-    return table
-
-
 def classify(boards, actions, movers, mask):
     """Counts of the kinds of MuZero moves. boards ``[G, T, 9]`` before each move, actions
     ``[G, T]``, movers ``[G, T]`` (0 = MuZero), mask ``[G, T]`` (the game was still running)."""
     import numpy as np
 
+    from offzero.envs.opponents import board_code, minimax_values
     from offzero.envs.tictactoe import LINES
 
-    values = _negamax_values()
-    codes = lambda b: np.sum(np.where(b == 1, 1, np.where(b == -1, 2, 0)) * 3 ** np.arange(9), -1)
+    values = minimax_values()
+    codes = lambda b: np.asarray(board_code(b))
     ours = mask & (movers == 0)
     after = boards.copy()
     g, t = np.nonzero(ours)
@@ -81,7 +54,7 @@ def classify(boards, actions, movers, mask):
     threat = sums == -2
     empty_of = np.where(boards[..., LINES] == 0, LINES, -1).max(-1)  # the empty cell of a line
     blocks = (threat & (empty_of == actions[..., None])).any(-1)
-    won_now = (sums == 2)[..., :] & (empty_of == actions[..., None])
+    won_now = (sums == 2) & (empty_of == actions[..., None])
     missed_win = ours & can_win & ~won_now.any(-1)
     missed_block = ours & ~can_win & threat.any(-1) & ~blocks
     blunder = ours & (before_value >= 0) & (after_value < 0)

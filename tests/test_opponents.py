@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from offzero.envs import TicTacToe, expert, get_opponent, minimax, random
-from offzero.envs.opponents import board_code, minimax_table
+from offzero.envs.opponents import board_code, minimax_table, minimax_values
 
 ENV = TicTacToe()
 KEYS = jax.random.split(jax.random.PRNGKey(0), 200)
@@ -133,3 +133,15 @@ def test_get_opponent():
     assert get_opponent("expert") is expert and get_opponent("minimax") is minimax
     with pytest.raises(ValueError, match="expert.*minimax.*random"):
         get_opponent("alphazero")
+
+
+def test_minimax_values_known_answers():
+    values = minimax_values()
+    value = lambda text: int(values[int(board_code(jnp.asarray(_board(text), jnp.int8)))])
+    assert value("... ... ...") == 0  # TicTacToe is a draw
+    assert value("XX. OO. ...") == 1  # X to move wins at once
+    assert value("XXO O.. ...") == 1  # X forks with the centre
+    assert value("XXO O.. X..") == 1  # O to move wins: after X's 6 it forks with 5
+    assert value("XX. OXO ...") == -1  # O to move cannot stop all of X's three lines
+    codes = board_code(jnp.asarray([_board("XX. OO. ..."), _board("... ... ...")], jnp.int8))
+    assert codes.shape == (2,) and int(codes[1]) == 0  # batched codes

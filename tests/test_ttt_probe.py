@@ -27,18 +27,6 @@ def _classify(cases, movers=None, mask=None):
     return ttt_probe.classify(boards, actions, movers, mask)
 
 
-def test_perfect_play_values():
-    values = ttt_probe._negamax_values()
-    code = lambda b: int(np.sum(np.where(np.asarray(b) == 1, 1, np.where(np.asarray(b) == -1, 2, 0))
-                                * 3 ** np.arange(9)))
-    assert values[code([0] * 9)] == 0  # TicTacToe is a draw
-    assert values[code(WIN_AT_2)] == 1
-    assert values[code(FORK)] == 1  # X forks with 4
-    after_6 = list(FORK)
-    after_6[6] = 1
-    assert values[code(after_6)] == 1  # O to move wins: the fork at 5
-
-
 def test_each_kind_of_move():
     counts = _classify([(WIN_AT_2, 5), (WIN_AT_2, 2), (BLOCK_AT_5, 8), (BLOCK_AT_5, 5),
                         (FORK, 6), (FORK, 4)])
