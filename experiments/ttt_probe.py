@@ -1,8 +1,9 @@
 """Where a trained TicTacToe agent loses: ``python experiments/ttt_probe.py RUN_DIR [games=256]``.
 
 Restores every seed of a TicTacToe run from its newest checkpoint, plays ``games`` test games per
-seed against the expert exactly as the evaluation does (MuZero first, temperature 0, the run's
-test noise unless ``eval_noise=false``) and classifies each of MuZero's moves with perfect play
+seed against the run's opponent (the expert) with the evaluation's own moves
+(``Trainer.test_move``: MuZero first, temperature 0, the run's test noise unless
+``eval_noise=false``) and classifies each of MuZero's moves by perfect play
 (``opponents.minimax_values``):
 
 - ``missed_win``: MuZero could win at once and did not;
@@ -125,9 +126,7 @@ def main(argv: list[str]) -> int:
 
     from offzero.checkpoint import CheckpointError
     from offzero.distributed import put_global
-    from offzero.envs import opponents
     from offzero.experiment import per_entry, restore_newest
-    from offzero.search import make_search
 
     noise = cfg.eval_noise if opts["eval_noise"] is None else opts["eval_noise"]
     try:
@@ -136,11 +135,6 @@ def main(argv: list[str]) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     env = trainer.env
-    search = make_search(
-        trainer.net, num_simulations=cfg.num_simulations, discount=cfg.discount, two_player=True,
-        dirichlet_alpha=cfg.dirichlet_alpha, dirichlet_fraction=cfg.dirichlet_fraction,
-        pb_c_init=cfg.pb_c_init, pb_c_base=cfg.pb_c_base, qtransform=cfg.qtransform,
-        root_selection=cfg.root_selection)
     n = opts["games"]
 
     def play(params, key):
@@ -149,10 +143,7 @@ def main(argv: list[str]) -> int:
 
         def body(s, key):
             k_search, k_opp = jax.random.split(key)
-            out = search(params, k_search, s.observation, s.legal_action_mask, noise)
-            ours = jnp.argmax(out.search_tree.children_visits[:, 0], -1).astype(jnp.int32)
-            theirs = jax.vmap(opponents.expert)(s, jax.random.split(k_opp, n))
-            action = jnp.where(s.current_player == 0, ours, theirs)
+            action = trainer.test_move(params, s, k_search, k_opp, noise)
             rec = (s.inner, action, s.current_player, ~s.done)
             nxt = jax.vmap(env.step)(s, action)
             lost = ~s.done & (s.current_player == 1) & (nxt.reward > 0)

@@ -64,6 +64,7 @@ class Trainer(NamedTuple):
     init: Callable  # (key, weights [4] | None, decay [4] | None) -> TrainState
     run: Callable  # (TrainState) -> (TrainState, metrics of the call)
     evaluate: Callable  # (TrainState, key) -> dict of test-game results
+    test_move: Callable  # (params, states [n], search key, opponent key, noise) -> actions [n]
     train: Callable  # (key) -> (TrainState, metrics per host call)
     train_step: Callable  # (TrainState, key) -> (TrainState, (metrics, did_update))
     self_play_move: Callable  # (TrainState, key) -> (TrainState, path statistics)
@@ -333,6 +334,17 @@ def make_train(cfg: Config) -> Trainer:
         return ts, dict(metrics, **jax.tree.map(jnp.mean, play_stats))
 
     # ---------------------------------------------------------------- evaluation
+    def test_move(params, state, k_search, k_opp, noise: bool = cfg.eval_noise):
+        """The action ``[n]`` of each of ``n`` test games: MuZero's search at temperature 0 (the
+        most visited root child) and, in two-player games, ``cfg.opponent`` on its turns."""
+        out = search(params, k_search, state.observation, state.legal_action_mask, noise)
+        visits = out.search_tree.children_visits[:, mctx.Tree.ROOT_INDEX]
+        action = jnp.argmax(visits, axis=-1).astype(jnp.int32)
+        if two_player:
+            opp = jax.vmap(opponent)(state, jax.random.split(k_opp, action.shape[0]))
+            action = jnp.where(state.current_player == 0, action, opp)
+        return action
+
     def evaluate(ts: TrainState, key):
         """``eval_episodes`` test games at temperature 0 (MuZero moves first in TicTacToe)."""
         n = cfg.eval_episodes
@@ -347,14 +359,8 @@ def make_train(cfg: Config) -> Trainer:
         def body(carry):
             state, ret_agent, ret_opp, key, t = carry
             key, k_search, k_opp = jax.random.split(key, 3)
-            out = search(ts.params, k_search, state.observation, state.legal_action_mask,
-                         cfg.eval_noise)
-            visits = out.search_tree.children_visits[:, mctx.Tree.ROOT_INDEX]
-            action = jnp.argmax(visits, axis=-1).astype(jnp.int32)
+            action = test_move(ts.params, state, k_search, k_opp)
             agent_moves = state.current_player == 0
-            if two_player:
-                opp = jax.vmap(opponent)(state, jax.random.split(k_opp, n))
-                action = jnp.where(agent_moves, action, opp)
             nxt = v_step(state, action)
             ret_agent = ret_agent + jnp.where(agent_moves, nxt.reward, 0.0)
             ret_opp = ret_opp + jnp.where(agent_moves, 0.0, nxt.reward)
@@ -385,5 +391,5 @@ def make_train(cfg: Config) -> Trainer:
         eval_keys = jax.random.split(jax.random.fold_in(key, 1), num_calls)
         return jax.lax.scan(call, ts, eval_keys)
 
-    return Trainer(cfg, env, net, init, run, evaluate, train, train_step, self_play_move,
-                   moves_per_call, num_calls)
+    return Trainer(cfg, env, net, init, run, evaluate, test_move, train, train_step,
+                   self_play_move, moves_per_call, num_calls)
