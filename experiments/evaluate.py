@@ -13,7 +13,6 @@ games) unless ``same_keys=true``.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -44,17 +43,6 @@ def _help() -> str:
     return "\n".join(lines)
 
 
-def _variants(run_dir: Path) -> list[str]:
-    """The variants of the run's vmapped axis, in the order the runner built it."""
-    summary = run_dir / "summary.json"
-    if summary.exists():
-        return list(json.loads(summary.read_text())["variants"])
-    import csv
-
-    with open(run_dir / "metrics.csv", newline="") as fh:
-        return list(dict.fromkeys(row["variant"] for row in csv.DictReader(fh)))
-
-
 def main(argv: list[str]) -> int:
     if any(a in ("-h", "--help", "help") for a in argv):
         print(_help())
@@ -62,8 +50,8 @@ def main(argv: list[str]) -> int:
     if not argv or "=" in argv[0]:
         print("error: the first argument is the run directory (see --help)", file=sys.stderr)
         return 2
-    from offzero.config import Config, ConfigError, resolve
-    from offzero.experiment import saved_config
+    from offzero.config import ConfigError
+    from offzero.experiment import run_variants, saved_run_config
     from offzero.overrides import convert_value
 
     run_dir, opts = Path(argv[0]), dict(EVAL_KEYS)
@@ -82,12 +70,8 @@ def main(argv: list[str]) -> int:
         if not (run_dir / "config.json").exists() or not (run_dir / "checkpoints").exists():
             raise ConfigError(f"{run_dir} is not a run directory with checkpoints "
                               "(it needs config.json and checkpoints/)")
-        saved = saved_config(run_dir)
-        fields = {f.name for f in dataclasses.fields(Config) if not f.name.startswith("_")}
-        values = {k: v for k, v in saved.items() if k in fields}
-        values.update({k: opts[k] for k in TYPES if opts[k] is not None})
-        cfg = resolve(Config(**values))
-        variants = _variants(run_dir)
+        cfg = saved_run_config(run_dir, **{k: opts[k] for k in TYPES if opts[k] is not None})
+        variants = run_variants(run_dir)
     except (ConfigError, ValueError, TypeError, OSError, KeyError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

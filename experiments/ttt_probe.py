@@ -26,7 +26,6 @@ rewards. ``out=FILE`` writes them as JSON (never over an existing file).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -104,19 +103,19 @@ def main(argv: list[str]) -> int:
             return 2
         opts[key] = value if key == "out" else (value == "true" if key == "eval_noise" else int(value))
 
-    from offzero.config import Config, ConfigError, resolve
+    from offzero.config import ConfigError
     from offzero.distributed import configure_cpu_devices
-    from offzero.experiment import saved_config
+    from offzero.experiment import run_variants, saved_run_config
 
     try:
-        saved = saved_config(run_dir)
-        fields = {f.name for f in dataclasses.fields(Config) if not f.name.startswith("_")}
-        cfg = resolve(Config(**{k: v for k, v in saved.items() if k in fields}))
-    except (ConfigError, OSError, ValueError, TypeError) as err:
+        cfg = saved_run_config(run_dir)
+        variants = run_variants(run_dir)
+    except (ConfigError, OSError, ValueError, TypeError, KeyError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    if cfg.env != "tictactoe" or saved.get("variant") != cfg.variant:
-        print(f"error: {run_dir} is not a run.py TicTacToe run", file=sys.stderr)
+    if cfg.env != "tictactoe" or variants != [cfg.variant]:
+        print(f"error: {run_dir} is not a run.py TicTacToe run of one variant "
+              f"(env={cfg.env}, variants {', '.join(variants)})", file=sys.stderr)
         return 2
     configure_cpu_devices(cfg.cpu_devices, [cfg.seeds], 1)
 

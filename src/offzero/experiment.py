@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from offzero.checkpoint import Checkpoints
-from offzero.config import RESNET_KEYS, Config, base_weights, updates_per_move
+from offzero.config import RESNET_KEYS, Config, base_weights, resolve, updates_per_move, user_keys
 from offzero.distributed import is_primary, multi_process, put_global, to_host
 from offzero.overrides import config_to_dict
 from offzero.train import decay_mask, make_train
@@ -82,6 +82,24 @@ def saved_config(out_dir: Path) -> dict:
     for key in ("network", *RESNET_KEYS):
         saved.setdefault(key, getattr(defaults, key))
     return saved
+
+
+def saved_run_config(out_dir: Path, **overrides) -> Config:
+    """The resolved config a run directory was made with (:func:`saved_config`), ``overrides``
+    applied; raises ``ConfigError`` (or ``OSError`` etc.) as :func:`offzero.config.resolve`."""
+    keys = set(user_keys())
+    values = {k: v for k, v in saved_config(out_dir).items() if k in keys}
+    return resolve(Config(**{**values, **overrides}))
+
+
+def run_variants(out_dir: Path) -> list[str]:
+    """The variants of a run's vmapped axis, in the order the runner built it (a ``run.py``
+    run has one; a sweep cell lists them in ``summary.json``)."""
+    summary = out_dir / "summary.json"
+    if summary.exists():
+        return list(json.loads(summary.read_text())["variants"])
+    with open(out_dir / "metrics.csv", newline="") as fh:
+        return list(dict.fromkeys(row["variant"] for row in csv.DictReader(fh)))
 
 
 @contextlib.contextmanager
