@@ -101,7 +101,20 @@ def main(argv: list[str]) -> int:
         if key not in KEYS:
             print(f"error: unknown key {key!r}; allowed: {', '.join(KEYS)}", file=sys.stderr)
             return 2
-        opts[key] = value if key == "out" else (value == "true" if key == "eval_noise" else int(value))
+        if key == "eval_noise" and value not in ("true", "false"):
+            print(f"error: eval_noise={value!r}; allowed: true, false", file=sys.stderr)
+            return 2
+        try:
+            opts[key] = value if key == "out" else (value == "true" if key == "eval_noise" else int(value))
+        except ValueError:
+            print(f"error: {key}={value!r} is not an integer", file=sys.stderr)
+            return 2
+    if opts["games"] < 1:
+        print(f"error: games={opts['games']} is out of range (>= 1)", file=sys.stderr)
+        return 2
+    if opts["out"] and Path(opts["out"]).exists():
+        print(f"error: out={opts['out']} already exists; it is never overwritten", file=sys.stderr)
+        return 2
 
     from offzero.config import ConfigError
     from offzero.distributed import configure_cpu_devices

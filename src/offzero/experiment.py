@@ -29,7 +29,7 @@ from offzero.checkpoint import Checkpoints
 from offzero.config import RESNET_KEYS, Config, base_weights, resolve, updates_per_move, user_keys
 from offzero.distributed import is_primary, multi_process, put_global, to_host
 from offzero.overrides import config_to_dict
-from offzero.train import decay_mask, make_train
+from offzero.train import Trainer, TrainState, decay_mask, make_train
 
 SOLVED_THRESHOLDS = (195.0, 475.0)
 # XLA options for the program that builds the initial state. It runs once, so LLVM's default
@@ -272,11 +272,11 @@ def per_entry(fn: Callable, sharding: jax.sharding.NamedSharding | None, **jit_k
 class Restored(NamedTuple):
     """A run restored from its newest checkpoint (see :func:`restore_newest`)."""
 
-    trainer: object  # offzero.train.Trainer
+    trainer: Trainer
     runs: list[Instance]  # the entries of the (seed x variant) axis, in the runner's order
     keys: jax.Array  # [entries, 2] their PRNG keys
     call: int  # the checkpoint's call number
-    state: object  # the TrainState, entries on the leading axis (sharded where the run was)
+    state: TrainState  # entries on the leading axis (sharded where the run was)
     sharding: jax.sharding.NamedSharding | None
 
 
