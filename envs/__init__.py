@@ -2,34 +2,46 @@
 
 ``make(name, **kwargs)`` builds "cartpole", "minigrid" (``n``) or "tictactoe"; every env follows
 the contract of ``core`` (``reset(key) -> State``, ``step(state, action) -> State``) and passes
-``check_env``. Importing this package also registers the gymnasium ids ``offzero/CartPole-v1``,
-``offzero/MiniGrid-v0`` and ``offzero/TicTacToe-v0`` (see ``gym``).
+``check_env``. The gymnasium ids ``offzero/CartPole-v1``, ``offzero/MiniGrid-v0`` and
+``offzero/TicTacToe-v0`` are registered on explicit use: ``import offzero.envs.gym`` (or
+``offzero.envs.register_envs()``), or name the module in the id,
+``gymnasium.make("offzero.envs.gym:offzero/CartPole-v1")``. Names are imported lazily, so
+``import offzero.envs`` alone loads neither gymnasium nor any env.
 """
-from offzero.envs.cartpole import Cartpole
-from offzero.envs.check import check_env
-from offzero.envs.core import AutoReset, Env, State
-from offzero.envs.gym import register_envs
-from offzero.envs.minigrid import MiniGrid
-from offzero.envs.opponents import OPPONENTS, expert, get_opponent, minimax, random
-from offzero.envs.registry import ENVS, make
-from offzero.envs.tictactoe import TicTacToe
 
-register_envs()
+from __future__ import annotations
 
-__all__ = [
-    "ENVS",
-    "OPPONENTS",
-    "AutoReset",
-    "Cartpole",
-    "Env",
-    "MiniGrid",
-    "State",
-    "TicTacToe",
-    "check_env",
-    "expert",
-    "get_opponent",
-    "make",
-    "minimax",
-    "random",
-    "register_envs",
-]
+import importlib
+from typing import Any
+
+_API = {
+    "Cartpole": "offzero.envs.cartpole",
+    "check_env": "offzero.envs.check",
+    "AutoReset": "offzero.envs.core",
+    "Env": "offzero.envs.core",
+    "State": "offzero.envs.core",
+    "register_envs": "offzero.envs.gym",
+    "MiniGrid": "offzero.envs.minigrid",
+    "OPPONENTS": "offzero.envs.opponents",
+    "expert": "offzero.envs.opponents",
+    "get_opponent": "offzero.envs.opponents",
+    "minimax": "offzero.envs.opponents",
+    "random": "offzero.envs.opponents",
+    "ENVS": "offzero.envs.registry",
+    "make": "offzero.envs.registry",
+    "TicTacToe": "offzero.envs.tictactoe",
+}
+
+__all__ = sorted(_API)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _API:
+        raise AttributeError(f"module 'offzero.envs' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_API[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_API))

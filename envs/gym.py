@@ -166,3 +166,6 @@ def register_envs() -> None:
     for env_id, (cls, kwargs) in entries.items():
         if env_id not in gymnasium.registry:
             gymnasium.register(id=env_id, entry_point=f"{__name__}:{cls}", kwargs=kwargs)
+
+
+register_envs()  # importing this module is the explicit use that registers the ids

@@ -85,16 +85,77 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-import jax
-import jax.numpy as jnp
-import numpy as np
+SECTIONS = {
+    "envs": "env steps/s: JAX envs vs gymnasium's vectorised CartPole",
+    "search": "searches/s of the compiled search at 5/25/50 simulations",
+    "train": "train/env steps/s of the vmapped training loop per game and variant",
+    "run": "run.py as a user runs it: time to first train step, wall, peak RSS",
+    "all": "envs, search, train, run in order",
+    "pool": "medians over the train sections of several bench JSON files",
+}
 
-from offzero.config import Config, resolve
-from offzero.distributed import configure_cpu_devices
-from offzero.envs import AutoReset, expert, make
-from offzero.experiment import per_entry, run_sharding, seed_keys
-from offzero.search import make_search
-from offzero.train import make_network, make_train
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    envs = sub.add_parser("envs", help=SECTIONS["envs"])
+    envs.add_argument("--quick", action="store_true", help="sizes 1, 64, 1024; 100 steps")
+    envs.add_argument("--steps", type=int, default=None, help="scan steps per repetition")
+    envs.add_argument("--reps", type=int, default=3, help="timed repetitions (median)")
+    envs.add_argument("--host-devices", type=int, default=os.cpu_count() or 1,
+                      help="XLA CPU devices to split the env axis over (default: one per core; "
+                           "1 = single-device rows only)")
+    search = sub.add_parser("search", help=SECTIONS["search"])
+    search.add_argument("--quick", action="store_true", help="B in 1,20; 5 calls per repetition")
+    search.add_argument("--sizes", default=None, help="roots per call B, comma list (1,20,256)")
+    search.add_argument("--sims", default="5,25,50", help="simulations, comma list")
+    search.add_argument("--reps", type=int, default=None, help="timed repetitions (median; 5, quick 3)")
+    search.add_argument("--calls", type=int, default=None, help="calls per repetition (10, quick 5)")
+    train = sub.add_parser("train", help=SECTIONS["train"])
+    train.add_argument("--quick", action="store_true",
+                       help="cartpole only, seeds 1,4, 60 train steps per call, 3 timed calls")
+    train.add_argument("--seeds", default=None, help="seed counts, comma list (1,4,10,32)")
+    train.add_argument("--games", default=None, help="comma list of cartpole,minigrid,tictactoe")
+    train.add_argument("--variants", default="muzero,m0offv", help="comma list of variants")
+    train.add_argument("--num-envs", default=None,
+                       help="parallel self-play games per seed, comma list (default: preset)")
+    train.add_argument("--eval-every", type=int, default=None,
+                       help="train steps per call (300)")
+    train.add_argument("--calls", type=int, default=None, help="timed calls (median; 5)")
+    train.add_argument("--cpu-devices", type=int, default=1,
+                       help="split the CPU into N single-threaded devices (run.py's cpu_devices; "
+                            "results go under the key train_cpu_devices_N)")
+    run = sub.add_parser("run", help=SECTIONS["run"])
+    run.add_argument("--quick", action="store_true", help="minigrid only, 100 steps")
+    run.add_argument("--games", default=None, help="comma list of cartpole,minigrid,tictactoe")
+    run.add_argument("--variants", default="muzero", help="comma list of variants")
+    run.add_argument("--seeds", type=int, default=10, help="seeds per run (10)")
+    run.add_argument("--steps", type=int, default=None, help="train steps of the whole run (200)")
+    run.add_argument("--reps", type=int, default=None,
+                     help="fresh-process repetitions per game (median; 3, quick 1)")
+    every = sub.add_parser("all", help=SECTIONS["all"])
+    every.add_argument("--quick", action="store_true", help="--quick for every section")
+    pool = sub.add_parser("pool", help=SECTIONS["pool"])
+    pool.add_argument("files", nargs="+", help="bench JSON files with train sections")
+    for p in (envs, search, train, run, every, pool):
+        p.add_argument("--out", default="bench.json",
+                       help="JSON file; the section's key is replaced, other keys kept")
+    return parser
+
+
+if __name__ == "__main__":  # a bad argument is answered before JAX loads
+    _parser().parse_args()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from offzero.config import Config, resolve  # noqa: E402
+from offzero.distributed import configure_cpu_devices  # noqa: E402
+from offzero.envs import AutoReset, expert, make  # noqa: E402
+from offzero.experiment import per_entry, run_sharding, seed_keys  # noqa: E402
+from offzero.search import make_search  # noqa: E402
+from offzero.train import make_network, make_train  # noqa: E402
 
 REFRESH_EVERY = 8  # steps per block sharing one draw of start states ("pool" resets)
 
@@ -694,67 +755,15 @@ def cmd_all(args: argparse.Namespace) -> None:
         subprocess.run([sys.executable, __file__, name] + common, check=True)
 
 
-SUBCOMMANDS: dict[str, tuple[Callable[[argparse.Namespace], None], str]] = {
-    "envs": (cmd_envs, "env steps/s: JAX envs vs gymnasium's vectorised CartPole"),
-    "search": (cmd_search, "searches/s of the compiled search at 5/25/50 simulations"),
-    "train": (cmd_train, "train/env steps/s of the vmapped training loop per game and variant"),
-    "run": (cmd_run, "run.py as a user runs it: time to first train step, wall, peak RSS"),
-    "all": (cmd_all, "envs, search, train, run in order"),
-    "pool": (cmd_pool, "medians over the train sections of several bench JSON files"),
+SUBCOMMANDS: dict[str, Callable[[argparse.Namespace], None]] = {
+    "envs": cmd_envs, "search": cmd_search, "train": cmd_train, "run": cmd_run, "all": cmd_all,
+    "pool": cmd_pool,
 }
-
-
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    envs = sub.add_parser("envs", help=SUBCOMMANDS["envs"][1])
-    envs.add_argument("--quick", action="store_true", help="sizes 1, 64, 1024; 100 steps")
-    envs.add_argument("--steps", type=int, default=None, help="scan steps per repetition")
-    envs.add_argument("--reps", type=int, default=3, help="timed repetitions (median)")
-    envs.add_argument("--host-devices", type=int, default=os.cpu_count() or 1,
-                      help="XLA CPU devices to split the env axis over (default: one per core; "
-                           "1 = single-device rows only)")
-    search = sub.add_parser("search", help=SUBCOMMANDS["search"][1])
-    search.add_argument("--quick", action="store_true", help="B in 1,20; 5 calls per repetition")
-    search.add_argument("--sizes", default=None, help="roots per call B, comma list (1,20,256)")
-    search.add_argument("--sims", default="5,25,50", help="simulations, comma list")
-    search.add_argument("--reps", type=int, default=None, help="timed repetitions (median; 5, quick 3)")
-    search.add_argument("--calls", type=int, default=None, help="calls per repetition (10, quick 5)")
-    train = sub.add_parser("train", help=SUBCOMMANDS["train"][1])
-    train.add_argument("--quick", action="store_true",
-                       help="cartpole only, seeds 1,4, 60 train steps per call, 3 timed calls")
-    train.add_argument("--seeds", default=None, help="seed counts, comma list (1,4,10,32)")
-    train.add_argument("--games", default=None, help="comma list of cartpole,minigrid,tictactoe")
-    train.add_argument("--variants", default="muzero,m0offv", help="comma list of variants")
-    train.add_argument("--num-envs", default=None,
-                       help="parallel self-play games per seed, comma list (default: preset)")
-    train.add_argument("--eval-every", type=int, default=None,
-                       help="train steps per call (300)")
-    train.add_argument("--calls", type=int, default=None, help="timed calls (median; 5)")
-    train.add_argument("--cpu-devices", type=int, default=1,
-                       help="split the CPU into N single-threaded devices (run.py's cpu_devices; "
-                            "results go under the key train_cpu_devices_N)")
-    run = sub.add_parser("run", help=SUBCOMMANDS["run"][1])
-    run.add_argument("--quick", action="store_true", help="minigrid only, 100 steps")
-    run.add_argument("--games", default=None, help="comma list of cartpole,minigrid,tictactoe")
-    run.add_argument("--variants", default="muzero", help="comma list of variants")
-    run.add_argument("--seeds", type=int, default=10, help="seeds per run (10)")
-    run.add_argument("--steps", type=int, default=None, help="train steps of the whole run (200)")
-    run.add_argument("--reps", type=int, default=None,
-                     help="fresh-process repetitions per game (median; 3, quick 1)")
-    every = sub.add_parser("all", help=SUBCOMMANDS["all"][1])
-    every.add_argument("--quick", action="store_true", help="--quick for every section")
-    pool = sub.add_parser("pool", help=SUBCOMMANDS["pool"][1])
-    pool.add_argument("files", nargs="+", help="bench JSON files with train sections")
-    for p in (envs, search, train, run, every, pool):
-        p.add_argument("--out", default="bench.json",
-                       help="JSON file; the section's key is replaced, other keys kept")
-    return parser
 
 
 def main(argv: list[str] | None = None) -> None:
     args = _parser().parse_args(argv)
-    SUBCOMMANDS[args.command][0](args)
+    SUBCOMMANDS[args.command](args)
 
 
 if __name__ == "__main__":

@@ -10,11 +10,21 @@ from __future__ import annotations
 
 import argparse
 
-import jax
-import jax.numpy as jnp
 
-from offzero import envs
-from offzero.envs import opponents
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--games", type=int, default=4000)
+    return parser
+
+
+if __name__ == "__main__":  # a bad argument is answered before JAX loads
+    _parser().parse_args()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from offzero import envs  # noqa: E402
+from offzero.envs import opponents  # noqa: E402
 
 ENV = envs.make("tictactoe")
 
@@ -35,9 +45,7 @@ def play(first, key: jax.Array) -> tuple[jax.Array, jax.Array]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--games", type=int, default=4000)
-    args = parser.parse_args()
+    args = _parser().parse_args()
     keys = jax.random.split(jax.random.PRNGKey(0), args.games)
     for name in ("random", "expert", "minimax"):
         policy = opponents.get_opponent(name)

@@ -92,9 +92,12 @@ def threat_positions():
 
 
 def main(argv: list[str]) -> int:
-    if not argv or "=" in argv[0] or argv[0] in ("-h", "--help"):
+    if argv and argv[0] in ("-h", "--help"):
         print(__doc__.strip())
-        return 0 if argv and argv[0] in ("-h", "--help") else 2
+        return 0
+    if not argv or "=" in argv[0]:
+        print("error: the first argument is the run directory (see --help)", file=sys.stderr)
+        return 2
     run_dir, opts = Path(argv[0]), dict(KEYS)
     for arg in argv[1:]:
         key, _, value = arg.partition("=")

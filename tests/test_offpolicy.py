@@ -15,10 +15,7 @@ from offzero import envs
 from offzero.greedy_path import PAD_ACTION, GreedyPath
 from offzero.offpolicy import (
     OffPolicyTargets,
-    as_extras,
     clone_rollout,
-    extras_spec,
-    from_extras,
 )
 from offzero.offpolicy import offpolicy_targets as eager_offpolicy_targets
 
@@ -418,18 +415,41 @@ def test_vmap_and_jit_match_single_calls():
                                        err_msg=f"jit {name}[{b}]")
 
 
-def test_extras_round_trip():
+def test_targets_round_trip_through_the_replay_buffer():
+    """OffPolicyTargets is the one pytree the buffer stores: written at (slot, t) and gathered
+    back, every field comes back unchanged with its shape and dtype."""
+    from offzero import replay
+
     env, state, path = minigrid_case()
     t = offpolicy_targets(env, state, path, jax.random.PRNGKey(0), num_unroll_steps=5,
                           td_steps=7, discount=GAMMA_MG, two_player=False)
-    ex = as_extras(t)
-    spec = extras_spec(5, env.num_actions)
-    assert set(ex) == set(spec)
-    for name, (shape, dtype) in spec.items():
-        assert ex[name].shape == shape and ex[name].dtype == dtype, name
-    back = from_extras(ex)
+    template = OffPolicyTargets.zeros(5, env.num_actions)
     for name in OffPolicyTargets._fields:
-        np.testing.assert_array_equal(getattr(back, name), getattr(t, name))
+        assert getattr(template, name).shape == getattr(t, name).shape, name
+        assert getattr(template, name).dtype == getattr(t, name).dtype, name
+    buf = replay.init(3, 4, env.observation_shape, env.num_actions, template)
+    buf, slots = replay.allocate(buf, jnp.ones((1,), bool))
+    one = lambda x: jnp.asarray(x)[None]
+    buf = replay.write_step(
+        buf, slots, jnp.array([2]), jnp.ones((1,), bool), one(state.observation), jnp.array([1]),
+        jnp.zeros((1,)), jnp.zeros((1,)), jnp.full((1, env.num_actions), 0.5), jnp.zeros((1,), int),
+        one(state.legal_action_mask), jax.tree.map(one, t))
+    back = replay.gather_extras(buf, slots, jnp.array([2]))
+    assert isinstance(back, OffPolicyTargets)
+    for name in OffPolicyTargets._fields:
+        np.testing.assert_array_equal(getattr(back, name)[0], getattr(t, name), err_msg=name)
+    untouched = replay.gather_extras(buf, slots, jnp.array([1]))
+    assert not np.asarray(untouched.mask).any()
+
+
+def self_play_move(cfg):
+    """The trainer's state after init and its jitted self-play move (offzero.selfplay)."""
+    from offzero.selfplay import make_self_play
+    from offzero.train import make_train
+
+    trainer = make_train(cfg)
+    move = jax.jit(make_self_play(cfg, trainer.env, trainer.net, trainer.policy))
+    return trainer, trainer.init(jax.random.PRNGKey(0)), move
 
 
 @pytest.mark.parametrize("clone", ["before", "after"])
@@ -438,31 +458,29 @@ def test_self_play_clones_the_configured_state(clone):
     s_t+1 ("after", the paper's Algorithm 2 as written). Four MiniGrid(3) envs one step from the
     goal, so the two choices give different rewards whenever the real move reaches the goal."""
     from offzero.config import Config, resolve
-    from offzero.train import make_train
 
     cfg = resolve(Config(env="minigrid", n=3, variant="m0off", num_envs=4, buffer_size=8,
                          batch_size=4, seeds=1, offpolicy_clone=clone))
-    trainer = make_train(cfg)
+    trainer, ts, move = self_play_move(cfg)
     env = trainer.env
-    ts = trainer.init(jax.random.PRNGKey(0))
     near = jax.vmap(lambda _: env.step(env.reset(jax.random.PRNGKey(0)), jnp.int32(1)))(
         jnp.arange(4))  # position (0, 1)
     near = near.replace(inner=jnp.tile(jnp.array([2, 1], jnp.int32), (4, 1)),
                         observation=jax.vmap(env._observe)(jnp.tile(jnp.array([2, 1]), (4, 1))))
     ts = ts.replace(env_state=near)
-    new, _ = jax.jit(trainer.self_play_move)(ts, jax.random.PRNGKey(3))
+    new, _ = move(ts, jax.random.PRNGKey(3))
     buf = new.buffer
     differ = 0
     for e in range(4):
         slot = int(ts.slots[e])
         t = int(near.step_count[e])
-        ex = {k: np.asarray(v[slot, t]) for k, v in buf.extras.items()}
+        ex = jax.tree.map(lambda v, slot=slot, t=t: np.asarray(v[slot, t]), buf.extras)
         real = jax.tree.map(lambda x, e=e: x[e], near)
         after = env.step(real, jnp.int32(buf.actions[slot, t]))
-        live = ex["sim_mask"][1:]
-        raw = {name: np.asarray(clone_rollout(env, start, jnp.asarray(ex["sim_actions"][1:]))[0])
+        live = ex.mask[1:]
+        raw = {name: np.asarray(clone_rollout(env, start, jnp.asarray(ex.actions[1:]))[0])
                for name, start in (("before", real), ("after", after))}
-        np.testing.assert_allclose(ex["sim_reward"][1:], np.where(live, raw[clone], 0.0))
+        np.testing.assert_allclose(ex.reward[1:], np.where(live, raw[clone], 0.0))
         differ += not np.allclose(raw["before"], raw["after"])
     assert differ > 0  # the test can tell the two choices apart
 
@@ -475,16 +493,14 @@ def test_offpolicy_path_unroll_stops_the_look_ahead_at_k(path):
     the goal, K = td_steps = 7) z^k = discount * z^(k+1) all along the path. The whole path
     ("full") bootstraps z^k from node k + 7, which breaks that chain."""
     from offzero.config import Config, resolve
-    from offzero.train import make_train
 
     cfg = resolve(Config(env="minigrid", n=6, variant="m0off", num_envs=4, buffer_size=8,
                          batch_size=4, seeds=1, offpolicy_path=path))
-    trainer = make_train(cfg)
-    ts = trainer.init(jax.random.PRNGKey(0))
-    new, _ = jax.jit(trainer.self_play_move)(ts, jax.random.PRNGKey(3))
-    z = np.stack([np.asarray(new.buffer.extras["sim_value"][int(ts.slots[e]), 0])
+    _, ts, move = self_play_move(cfg)
+    new, _ = move(ts, jax.random.PRNGKey(3))
+    z = np.stack([np.asarray(new.buffer.extras.value[int(ts.slots[e]), 0])
                   for e in range(4)])  # [E, K+1]
-    assert np.all(np.asarray(new.buffer.extras["sim_reward"][:, 0]) == 0.0)
+    assert np.all(np.asarray(new.buffer.extras.reward[:, 0]) == 0.0)
     chain = np.isclose(z[:, :-1], cfg.discount * z[:, 1:], rtol=1e-5, atol=1e-6).all(axis=1)
     if path == "unroll":
         assert chain.all()

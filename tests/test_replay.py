@@ -40,7 +40,7 @@ def rows(e, value, dtype=jnp.float32):
 
 
 def test_allocate_write_finish_with_inactive_rows():
-    buf = replay.init(4, 6, (2,), 3, extras_spec={"greedy": ((2,), jnp.int32)})
+    buf = replay.init(4, 6, (2,), 3, extras_like={"greedy": jnp.zeros((2,), jnp.int32)})
     buf, slots = _allocate(buf, jnp.array([True, False, True]))
     np.testing.assert_array_equal(slots, [0, -1, 1])
     assert int(buf.write_ptr) == 2
@@ -262,7 +262,7 @@ def test_sample_vmaps_over_buffers_and_compiles_once():
 
 
 def test_gather_helpers():
-    buf = replay.init(2, 3, (2,), 2, extras_spec={"mask": ((4,), bool)})
+    buf = replay.init(2, 3, (2,), 2, extras_like={"mask": jnp.zeros((4,), bool)})
     mask = np.ones((2, 3, 4), bool)
     mask[1, 2] = False
     buf = buf.replace(obs=jnp.asarray(np.arange(16.0).reshape(2, 4, 2)), extras={"mask": jnp.asarray(mask)})

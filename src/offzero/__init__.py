@@ -1,34 +1,46 @@
 """offzero: MuZero with off-policy targets taken from the mctx search tree (JAX).
 
-The curated public API; everything else is an implementation detail.
+The curated public API, imported lazily: ``import offzero.greedy_path`` (the mctx extension)
+loads only jax, chex and mctx, and ``offzero.make_train`` loads the rest on first use.
 """
 
-from offzero.config import Config, ConfigError, resolve
-from offzero.greedy_path import (
-    ExtendInfo,
-    GreedyPath,
-    extend_greedy_path,
-    greedy_path,
-    greedy_value_targets,
-)
-from offzero.offpolicy import OffPolicyTargets, clone_rollout, offpolicy_targets
-from offzero.train import Trainer, TrainState, make_train
+from __future__ import annotations
+
+import importlib
+from typing import Any
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "Config",
-    "ConfigError",
-    "ExtendInfo",
-    "GreedyPath",
-    "OffPolicyTargets",
-    "TrainState",
-    "Trainer",
-    "clone_rollout",
-    "extend_greedy_path",
-    "greedy_path",
-    "greedy_value_targets",
-    "make_train",
-    "offpolicy_targets",
-    "resolve",
-]
+# public name -> the module that defines it
+_API = {
+    "Config": "offzero.config",
+    "ConfigError": "offzero.config",
+    "resolve": "offzero.config",
+    "ExtendInfo": "offzero.greedy_path",
+    "GreedyPath": "offzero.greedy_path",
+    "extend_greedy_path": "offzero.greedy_path",
+    "greedy_path": "offzero.greedy_path",
+    "greedy_value_targets": "offzero.greedy_path",
+    "OffPolicyTargets": "offzero.offpolicy",
+    "clone_rollout": "offzero.offpolicy",
+    "offpolicy_targets": "offzero.offpolicy",
+    "SearchPolicy": "offzero.policies",
+    "make_policy": "offzero.policies",
+    "TrainState": "offzero.state",
+    "Trainer": "offzero.train",
+    "make_train": "offzero.train",
+}
+
+__all__ = sorted(_API)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _API:
+        raise AttributeError(f"module 'offzero' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_API[name]), name)
+    globals()[name] = value  # later lookups skip this hook
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_API))

@@ -15,6 +15,8 @@ from typing import Any
 import jax
 import orbax.checkpoint as ocp
 
+from offzero.offpolicy import OffPolicyTargets
+
 
 class CheckpointError(RuntimeError):
     """A checkpoint is missing, corrupt, or does not match the run's config/state."""
@@ -50,12 +52,18 @@ class Checkpoints:
             raise CheckpointError(f"no checkpoint in {self.directory}")
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
         try:
-            state = self._manager.restore(call, args=ocp.args.StandardRestore(abstract))
+            state = self._restore(call, abstract)
         except Exception as err:  # orbax raises many types for corrupt/mismatched files
-            first = str(err).splitlines()[0] if str(err) else type(err).__name__
-            raise CheckpointError(
-                f"checkpoint {self.directory / str(call)} is corrupt or does not match this "
-                f"config: {first[:300]}") from None
+            legacy = _legacy_layout(abstract)
+            try:  # checkpoints written before the off-policy targets were one typed pytree
+                if legacy is None:
+                    raise err
+                state = _from_legacy_layout(self._restore(call, legacy))
+            except Exception:
+                first = str(err).splitlines()[0] if str(err) else type(err).__name__
+                raise CheckpointError(
+                    f"checkpoint {self.directory / str(call)} is corrupt or does not match this "
+                    f"config: {first[:300]}") from None
         mismatched = [
             jax.tree_util.keystr(path) for path, a, b in _leaves_with_path(state, like)
             if a.shape != b.shape or a.dtype != b.dtype
@@ -65,8 +73,47 @@ class Checkpoints:
                 f"checkpoint {call} does not match this config (e.g. {mismatched[0]})")
         return call, state
 
+    def _restore(self, call: int, abstract: Any) -> Any:
+        return self._manager.restore(call, args=ocp.args.StandardRestore(abstract))
+
     def close(self) -> None:
         self._manager.close()
+
+
+_LEGACY_PREFIX = "sim_"  # the replay extras were a dict {"sim_actions": ..., "sim_value": ...}
+
+
+def _is_targets(x: Any) -> bool:
+    return isinstance(x, OffPolicyTargets)
+
+
+def _legacy_layout(abstract: Any) -> Any | None:
+    """``abstract`` with every :class:`OffPolicyTargets` as the older dict of ``sim_*`` fields,
+    or None when it holds none (then there is no older layout to try)."""
+    found = []
+
+    def to_dict(x):
+        if not _is_targets(x):
+            return x
+        found.append(True)
+        return {_LEGACY_PREFIX + k: v for k, v in x._asdict().items()}
+
+    out = jax.tree.map(to_dict, abstract, is_leaf=_is_targets)
+    return out if found else None
+
+
+def _from_legacy_layout(state: Any) -> Any:
+    """Inverse of :func:`_legacy_layout` on a restored state."""
+    fields = OffPolicyTargets._fields
+    keys = {_LEGACY_PREFIX + f for f in fields}
+
+    def is_legacy(x):
+        return isinstance(x, dict) and set(x) == keys
+
+    def convert(x):
+        return OffPolicyTargets(**{f: x[_LEGACY_PREFIX + f] for f in fields}) if is_legacy(x) else x
+
+    return jax.tree.map(convert, state, is_leaf=is_legacy)
 
 
 def _leaves_with_path(a: Any, b: Any):

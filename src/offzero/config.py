@@ -13,6 +13,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 ENVS = ("cartpole", "minigrid", "tictactoe")
+SEARCHES = ("muzero", "gumbel")
 VARIANTS = ("muzero", "m0off", "m0gb", "m0offv", "m0all", "decay", "decay_vp")
 QTRANSFORMS = ("parent_siblings", "tree_minmax", "tree_minmax_root")
 
@@ -48,6 +49,7 @@ class Config:
     gamma: float | None = None  # weight of the simulated (greedy-path) value loss
     delta: float | None = None  # weight of the simulated policy loss
     # Self-play and search.
+    search: str = "muzero"  # muzero (pUCT, visit-count targets) | gumbel (mctx.gumbel_muzero_policy)
     num_envs: int | None = None  # parallel self-play environments per seed
     train_ratio: float | None = None  # train steps per environment step
     num_simulations: int | None = None  # MCTS simulations per move
@@ -58,6 +60,8 @@ class Config:
     pb_c_base: float = 19652.0  # pUCT c2
     root_selection: str = "mctx"  # mctx | muzero_general (random first root visit, SPEC 2.2)
     qtransform: str = "parent_siblings"  # parent_siblings (mctx) | tree_minmax | tree_minmax_root (SPEC 2.3)
+    gumbel_scale: float = 1.0  # search=gumbel: scale of the root Gumbel noise in self-play
+    gumbel_considered_actions: int = 16  # search=gumbel: actions sequential halving starts with
     temperatures: list[float] | None = None  # visit-count temperatures, switched at...
     temperature_fractions: list[float] | None = None  # ...these fractions of `steps`
     # Network.
@@ -136,6 +140,9 @@ PRESETS: dict[str, dict] = {
     ),
 }
 
+
+# Keys of MuZero's pUCT search only (search=gumbel has its own root noise and Q transform).
+MUZERO_SEARCH_KEYS = ("qtransform", "root_selection", "pb_c_init", "pb_c_base", "dirichlet_fraction")
 
 RESNET_KEYS = ("resnet_blocks", "resnet_channels", "resnet_reduced_channels", "resnet_head_layers",
                "resnet_batch_norm", "resnet_action_plane")
@@ -223,6 +230,16 @@ def _validate(c: Config) -> None:
            f"resnet_action_plane=onehot needs one action per board cell (env=tictactoe), not env={c.env}")
     for key in ("resnet_blocks", "resnet_channels", "resnet_reduced_channels"):
         _check(getattr(c, key) >= 1, f"{key}={getattr(c, key)} is out of range; allowed: >= 1")
+    _check(c.search in SEARCHES,
+           f"search={c.search!r} is unknown; allowed: {', '.join(SEARCHES)}")
+    if c.search != "muzero":
+        defaults = Config()
+        for key in MUZERO_SEARCH_KEYS:
+            _check(getattr(c, key) == getattr(defaults, key),
+                   f"{key}={getattr(c, key)} applies only to search=muzero, not search={c.search}")
+    _check(c.gumbel_scale >= 0, f"gumbel_scale={c.gumbel_scale} is out of range; allowed: >= 0")
+    _check(c.gumbel_considered_actions >= 2, f"gumbel_considered_actions="
+           f"{c.gumbel_considered_actions} is out of range; allowed: >= 2")
     _check(c.qtransform in QTRANSFORMS,
            f"qtransform={c.qtransform!r} is unknown; allowed: {', '.join(QTRANSFORMS)}")
     _check(c.root_selection in ("mctx", "muzero_general"),

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from offzero.checkpoint import Checkpoints
-from offzero.config import RESNET_KEYS, Config, base_weights, resolve, updates_per_move, user_keys
+from offzero.config import Config, base_weights, resolve, updates_per_move, user_keys
 from offzero.distributed import is_primary, multi_process, put_global, to_host
 from offzero.overrides import config_to_dict
 from offzero.train import Trainer, TrainState, decay_mask, make_train
@@ -77,10 +77,13 @@ def saved_config(out_dir: Path) -> dict:
     """A run's ``config.json``, with keys added since then set as those older runs ran."""
     saved = json.loads((out_dir / "config.json").read_text())
     saved.setdefault("cpu_devices", 1)  # runs from before the key existed used XLA's one device
-    # runs from before network= existed used the fully connected model, today's default
+    # Every other key added since defaults to the behaviour those runs had (network=fc,
+    # search=muzero, ...); keys whose default is the game's preset were all there from the start.
     defaults = Config()
-    for key in ("network", *RESNET_KEYS):
-        saved.setdefault(key, getattr(defaults, key))
+    for f in dataclasses.fields(Config):
+        value = getattr(defaults, f.name)
+        if not f.name.startswith("_") and value is not None:
+            saved.setdefault(f.name, value)
     return saved
 
 

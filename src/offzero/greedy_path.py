@@ -28,12 +28,14 @@ import mctx
 
 __all__ = [
     "PAD_ACTION", "ExtendInfo", "GreedyPath", "extend_greedy_path", "greedy_path",
-    "greedy_value_targets",
+    "greedy_value_targets", "no_noise_muzero_policy",
 ]
 
 PAD_ACTION = 0  # actions past the path's end: a valid index, so it is safe to embed or step.
 RootFn = Callable[[Any, chex.PRNGKey, Any], mctx.RootFnOutput]
-QTransform = Callable[[mctx.Tree, chex.Array], chex.Array]
+# An mctx policy function: (params, rng_key, root, recurrent_fn, num_simulations=...,
+# invalid_actions=..., **kwargs) -> mctx.PolicyOutput, e.g. mctx.muzero_policy.
+PolicyFn = Callable[..., mctx.PolicyOutput]
 
 
 @chex.dataclass(frozen=True)
@@ -89,14 +91,17 @@ def _masked(x: chex.Array, mask: chex.Array) -> chex.Array:
     return jnp.where(mask, x, jnp.zeros_like(x))
 
 
-def _greedy_path_one(tree: mctx.Tree, max_len: int) -> GreedyPath:
-    """`greedy_path` for one unbatched tree (fields without the B axis)."""
+def _greedy_path_one(tree: mctx.Tree, max_len: int, root_action: chex.Array) -> GreedyPath:
+    """`greedy_path` for one unbatched tree (fields without the B axis); ``root_action < 0``:
+    the most visited root child."""
     num_actions = tree.children_visits.shape[-1]
 
     def step(carry, _):
         node, alive = carry
         child_visits = tree.children_visits[node]  # [A]
         action = jnp.argmax(child_visits).astype(jnp.int32)  # the first maximum wins ties
+        at_root = (node == mctx.Tree.ROOT_INDEX) & (root_action >= 0)
+        action = jnp.where(at_root, root_action, action).astype(jnp.int32)
         child = tree.children_index[node, action]
         moves = alive & (child_visits[action] > 0) & (child != mctx.Tree.UNVISITED)
         next_node = jnp.where(moves, child, node)
@@ -132,8 +137,9 @@ def _greedy_path_one(tree: mctx.Tree, max_len: int) -> GreedyPath:
     )
 
 
-def greedy_path(tree: mctx.Tree, max_len: int) -> GreedyPath:
-    """The greedy path of each tree in a batch (SPEC §6.1).
+def greedy_path(tree: mctx.Tree, max_len: int,
+                root_action: chex.Array | None = None) -> GreedyPath:
+    """The greedy path of each tree in a batch (the paper, section 3.1).
 
     From the root, repeatedly move to the child with the most visits (ties: lowest action
     index), stopping at a node with no visited child or after ``max_len`` actions. So the leaf
@@ -142,11 +148,19 @@ def greedy_path(tree: mctx.Tree, max_len: int) -> GreedyPath:
     Args:
       tree: a batched `mctx.Tree`, e.g. ``mctx.muzero_policy(...).search_tree``.
       max_len: L, the most actions a path may hold; it sets every output shape.
+      root_action: optional ``[B]`` first action of each path, to break ties among the most
+        visited root children another way. ``mctx.gumbel_muzero_policy``'s ``action`` is always
+        one of them (sequential halving's winner among the most visited, ties broken by
+        gumbel + logits + Q), while with few simulations its root visits tie often (2
+        simulations over 2 actions: always [1, 1]). None: the first most visited child.
 
     Returns:
       A `GreedyPath` with ``[B, L]`` edge and ``[B, L+1]`` node arrays (see its docstring).
     """
-    return jax.vmap(_greedy_path_one, in_axes=(0, None))(tree, max_len)
+    batch = tree.node_visits.shape[0]
+    if root_action is None:
+        root_action = jnp.full((batch,), -1, jnp.int32)
+    return jax.vmap(_greedy_path_one, in_axes=(0, None, 0))(tree, max_len, root_action)
 
 
 def _splice_one(old: GreedyPath, new: GreedyPath, need: chex.Array,
@@ -184,6 +198,12 @@ def _splice_one(old: GreedyPath, new: GreedyPath, need: chex.Array,
     )
 
 
+def no_noise_muzero_policy(*args: Any, **kwargs: Any) -> mctx.PolicyOutput:
+    """``mctx.muzero_policy`` without root noise unless asked for (``dirichlet_fraction=0``): the
+    default search of `extend_greedy_path`, since a leaf is no place to explore."""
+    return mctx.muzero_policy(*args, **{"dirichlet_fraction": 0.0, **kwargs})
+
+
 def extend_greedy_path(
     path: GreedyPath,
     *,
@@ -193,23 +213,26 @@ def extend_greedy_path(
     recurrent_fn: mctx.RecurrentFn,
     min_len: int,
     num_simulations: int,
+    policy_fn: PolicyFn = no_noise_muzero_policy,
+    follow_policy_action: bool = False,
     max_rounds: int | chex.Array | None = None,
-    max_depth: int | None = None,
-    dirichlet_fraction: chex.Numeric = 0.0,
-    dirichlet_alpha: chex.Numeric = 0.3,
-    qtransform: QTransform = mctx.qtransform_by_parent_and_siblings,
     invalid_actions: chex.Array | Callable[[Any], chex.Array] | None = None,
-    **search_kwargs: Any,
+    **policy_kwargs: Any,
 ) -> tuple[GreedyPath, ExtendInfo]:
-    """Searches again from the leaf of every path shorter than K = ``min_len`` (SPEC §6.2).
+    """Searches again from the leaf of every path shorter than K = ``min_len`` (the paper's
+    "more simulations on the leaf node", section 3.1).
 
-    Each round runs one ``mctx.muzero_policy`` search of ``num_simulations`` over the whole
-    batch, rooted at each path's leaf embedding, takes the new tree's greedy path and splices it
-    onto the rows that are still shorter than K (other rows are left untouched), truncating at
-    L. A round adds >= 1 action, so K rounds suffice; the loop (a ``lax.while_loop``) stops as
-    soon as no row is short, or after ``max_rounds`` (default K). Cost: up to ``max_rounds``
-    full batched searches, plus one `greedy_path` each; under ``vmap`` every instance waits for
-    the slowest.
+    Each round runs one search of ``num_simulations`` with ``policy_fn`` over the whole batch,
+    rooted at each path's leaf embedding, takes the new tree's greedy path and splices it onto
+    the rows that are still shorter than K (other rows are left untouched), truncating at L. A
+    round adds >= 1 action, so K rounds suffice; the loop (a ``lax.while_loop``) stops as soon as
+    no row is short, or after ``max_rounds`` (default K). Cost: up to ``max_rounds`` full batched
+    searches, plus one `greedy_path` each; under ``vmap`` every instance waits for the slowest.
+
+    ``policy_fn`` is any mctx policy function, called as ``policy_fn(params, rng_key, root,
+    recurrent_fn, num_simulations=..., invalid_actions=..., **policy_kwargs)`` and returning an
+    ``mctx.PolicyOutput`` whose ``search_tree`` is followed: ``mctx.muzero_policy`` (the default,
+    without root noise), ``mctx.gumbel_muzero_policy``, or a ``functools.partial`` of either.
 
     Splice convention: the old leaf s^N is the new search's root and is not duplicated. Its
     statistics (value, raw value, visits, policy, embedding) are replaced by the new root's:
@@ -221,7 +244,7 @@ def extend_greedy_path(
     whose search supplied a node's statistics, including the replaced leaf's.
 
     Randomness: round r (from 0) uses ``root_key, search_key = jax.random.split(
-    jax.random.fold_in(rng_key, r))`` for ``root_fn`` and ``mctx.muzero_policy``.
+    jax.random.fold_in(rng_key, r))`` for ``root_fn`` and ``policy_fn``.
 
     Args:
       path: ``[B, ...]`` greedy paths, e.g. from `greedy_path`; L is taken from it.
@@ -233,12 +256,16 @@ def extend_greedy_path(
       recurrent_fn: the search's ``mctx.RecurrentFn``.
       min_len: K, the minimum number of actions wanted (static, <= L).
       num_simulations: simulations per extra search (static).
+      policy_fn: the mctx policy function that searches from each leaf (see above).
+      follow_policy_action: start each new segment with the search's ``action`` (the
+        ``root_action`` of `greedy_path`; right for ``gumbel_muzero_policy``, whose action is a
+        most visited child) rather than the first most visited child (``muzero_policy`` samples
+        its ``action``).
       max_rounds: most extra searches (an int or int array; may be traced); defaults to K.
-      max_depth, qtransform, dirichlet_fraction, dirichlet_alpha: as in ``mctx.muzero_policy``;
-        no root noise by default (SPEC §7.11).
       invalid_actions: ``[B, A]`` mask (1 = invalid) for every new root, or a function of the
         leaf embedding returning one; None: all actions valid, as at interior nodes.
-      **search_kwargs: passed to ``mctx.muzero_policy`` (pb_c_init, pb_c_base, loop_fn, ...).
+      **policy_kwargs: passed to ``policy_fn`` (``qtransform``, ``pb_c_init``, ``max_depth``,
+        ``gumbel_scale``, ...).
 
     Returns:
       ``(path, info)``: the extended `GreedyPath` (same shapes) and an `ExtendInfo`.
@@ -259,12 +286,10 @@ def extend_greedy_path(
         root_key, search_key = jax.random.split(jax.random.fold_in(rng_key, r))
         leaf = jax.tree.map(lambda e: e[batch_range, p.lengths], p.embeddings)
         mask = invalid_actions(leaf) if callable(invalid_actions) else invalid_actions
-        out = mctx.muzero_policy(
-            params, search_key, root_fn(params, root_key, leaf), recurrent_fn,
-            num_simulations=num_simulations, invalid_actions=mask, max_depth=max_depth,
-            qtransform=qtransform, dirichlet_fraction=dirichlet_fraction,
-            dirichlet_alpha=dirichlet_alpha, **search_kwargs)
-        segment = greedy_path(out.search_tree, max_len)
+        out = policy_fn(params, search_key, root_fn(params, root_key, leaf), recurrent_fn,
+                        num_simulations=num_simulations, invalid_actions=mask, **policy_kwargs)
+        segment = greedy_path(out.search_tree, max_len,
+                              out.action if follow_policy_action else None)
         p = jax.vmap(_splice_one, in_axes=(0, 0, 0, None))(p, segment, need, r + 1)
         return r + 1, p
 
@@ -309,7 +334,7 @@ def greedy_value_targets(
     discount: chex.Numeric | chex.Array = 1.0,
     alternate_sign: bool = False,
 ) -> chex.Array:
-    """n-step value targets along greedy paths, with the paper's shrinking look-ahead (§6.4).
+    """n-step value targets along greedy paths, with the paper's shrinking look-ahead (section 3.1).
 
     z^k = sum_{i<n_k} d^i u^{k+1+i} + d^{n_k} v(s^{k+n_k}), n_k = min(td_steps, N - k), for
     k = 0..L; so z^N = v(s^N), and z^k = 0 for k > N. ``d`` is ``discount`` (gamma), negated

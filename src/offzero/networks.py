@@ -24,6 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from offzero.config import Config
+
 
 class TorchDense(nn.Module):
     """``nn.Dense`` with PyTorch's default initialisation of weights *and* biases."""
@@ -269,3 +271,30 @@ class ResNetMuZeroNet(nn.Module):
 
 
 Network = MuZeroNet | ResNetMuZeroNet
+
+
+def make_network(cfg: Config, num_actions: int, observation_shape: tuple[int, ...]) -> Network:
+    """The fully connected model (``network=fc``) or the residual one (``network=resnet``,
+    which needs the env's ``observation_shape``)."""
+    if cfg.network == "resnet":
+        return ResNetMuZeroNet(
+            num_actions=num_actions,
+            support_size=cfg.support_size,
+            observation_shape=tuple(observation_shape),
+            blocks=cfg.resnet_blocks,
+            channels=cfg.resnet_channels,
+            reduced_channels=cfg.resnet_reduced_channels,
+            head_layers=tuple(cfg.resnet_head_layers),
+            batch_norm=cfg.resnet_batch_norm,
+            action_plane=cfg.resnet_action_plane,
+        )
+    return MuZeroNet(
+        num_actions=num_actions,
+        encoding_size=cfg.encoding_size,
+        support_size=cfg.support_size,
+        representation_layers=tuple(cfg.representation_layers),
+        dynamics_layers=tuple(cfg.dynamics_layers),
+        reward_layers=tuple(cfg.reward_layers),
+        value_layers=tuple(cfg.value_layers),
+        policy_layers=tuple(cfg.policy_layers),
+    )

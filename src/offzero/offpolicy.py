@@ -1,4 +1,4 @@
-"""Off-policy targets from a greedy path replayed on a cloned environment (SPEC §6.3, §6.4).
+"""Off-policy targets from a greedy path replayed on a cloned environment (Algorithm 2).
 
 At real step t the search tree gives a greedy path a^1..a^N (``offzero.greedy_path``). The
 environment *before* the real action a_t is a pure value, so cloning it is free: we replay the
@@ -32,6 +32,9 @@ class OffPolicyTargets(NamedTuple):
     value: ``[K+1]`` z^k.
     policy: ``[K+1, A]`` visit distribution at s^k; uniform at the leaf and past the end.
     mask: ``[K+1]`` bool, s^k is a real (non-absorbing) node of the path.
+
+    This one type is what self-play computes, what the replay buffer stores per position (its
+    ``extras``, leaves ``[G, T, ...]``) and what the learner samples and unrolls.
     """
 
     actions: jax.Array
@@ -39,6 +42,15 @@ class OffPolicyTargets(NamedTuple):
     value: jax.Array
     policy: jax.Array
     mask: jax.Array
+
+    @staticmethod
+    def zeros(num_unroll_steps: int, num_actions: int) -> OffPolicyTargets:
+        """All-zero targets of one position: the template of the replay buffer's fields."""
+        k1 = num_unroll_steps + 1
+        return OffPolicyTargets(
+            actions=jnp.zeros((k1,), jnp.int32), reward=jnp.zeros((k1,), jnp.float32),
+            value=jnp.zeros((k1,), jnp.float32), policy=jnp.zeros((k1, num_actions), jnp.float32),
+            mask=jnp.zeros((k1,), jnp.bool_))
 
 
 def clone_rollout(
@@ -111,25 +123,3 @@ def offpolicy_targets(
         actions=actions.astype(jnp.int32), reward=reward, value=jnp.where(real, z[: K + 1], 0.0),
         policy=policy, mask=real,
     )
-
-
-def extras_spec(num_unroll_steps: int, num_actions: int) -> dict:
-    """Replay-buffer fields that hold :class:`OffPolicyTargets` per stored position."""
-    k1 = num_unroll_steps + 1
-    return {
-        "sim_actions": ((k1,), jnp.int32),
-        "sim_reward": ((k1,), jnp.float32),
-        "sim_value": ((k1,), jnp.float32),
-        "sim_policy": ((k1, num_actions), jnp.float32),
-        "sim_mask": ((k1,), jnp.bool_),
-    }
-
-
-def as_extras(t: OffPolicyTargets) -> dict:
-    return dict(sim_actions=t.actions, sim_reward=t.reward, sim_value=t.value,
-                sim_policy=t.policy, sim_mask=t.mask)
-
-
-def from_extras(ex: dict) -> OffPolicyTargets:
-    return OffPolicyTargets(actions=ex["sim_actions"], reward=ex["sim_reward"],
-                            value=ex["sim_value"], policy=ex["sim_policy"], mask=ex["sim_mask"])

@@ -16,7 +16,8 @@ Layout (``G`` games, ``T`` = max moves, ``A`` actions), SPEC §2.7:
 * ``to_play [G, T+1]``, ``legal [G, T+1, A]``.
 * ``lengths [G]``: moves of a finished game, 0 for empty or in-progress slots.
 * ``priorities [G, T]``: position priorities, already ``|err|^alpha``, 0 past the end.
-* ``extras``: name -> ``[G, T, ...]`` extra per-position fields (e.g. off-policy targets).
+* ``extras``: a pytree of extra per-position fields, every leaf ``[G, T, ...]`` (the trainer
+  stores :class:`offzero.offpolicy.OffPolicyTargets` here), or ``None``.
 
 Sampling (:func:`sample`): ``P(g) ∝ max_t p[g, t]`` over finished games, ``P(t | g) ∝ p[g, t]``
 over ``t < lengths[g]``, IS weight ``1 / (N P(g) P(t|g))`` divided by the batch max, with ``N``
@@ -33,13 +34,14 @@ right test, since :func:`allocate` may have evicted every finished game.
 from __future__ import annotations
 
 import functools
+from typing import Any
 
 import chex
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from offzero.targets import n_step_value
+from offzero.returns import n_step_value
 
 PRIORITY_EPS = 1e-6
 
@@ -59,7 +61,7 @@ class ReplayBuffer:
     priorities: jax.Array
     write_ptr: jax.Array
     games_added: jax.Array
-    extras: dict[str, jax.Array]
+    extras: Any
 
     @property
     def capacity(self) -> int:
@@ -75,14 +77,15 @@ def init(
     max_len: int,
     obs_shape: tuple[int, ...],
     num_actions: int,
-    extras_spec: dict[str, tuple[tuple[int, ...], jnp.dtype]] | None = None,
+    extras_like: Any = None,
 ) -> ReplayBuffer:
     """An empty buffer of ``capacity`` games of at most ``max_len`` moves.
 
-    ``extras_spec`` maps a name to ``(per-position shape, dtype)``; the field is ``[G, T, *shape]``.
+    ``extras_like``: a pytree for *one* position (arrays or ``jax.ShapeDtypeStruct``) of the extra
+    fields to store, e.g. ``OffPolicyTargets.zeros(K, A)``; each leaf becomes ``[G, T, *shape]``.
     """
     g, t, a = capacity, max_len, num_actions
-    extras = {name: jnp.zeros((g, t, *shape), dtype) for name, (shape, dtype) in (extras_spec or {}).items()}
+    extras = jax.tree.map(lambda x: jnp.zeros((g, t, *x.shape), x.dtype), extras_like)
     return ReplayBuffer(
         obs=jnp.zeros((g, t + 1, *obs_shape), jnp.float32),
         actions=jnp.zeros((g, t), jnp.int32),
@@ -141,7 +144,7 @@ def write_step(
     policy: jax.Array,
     to_play: jax.Array,
     legal: jax.Array,
-    extras: dict[str, jax.Array] | None = None,
+    extras: Any = None,
 ) -> ReplayBuffer:
     """Write position ``t`` of each active row's game.
 
@@ -150,16 +153,15 @@ def write_step(
       obs: ``[E, *obs_shape]`` observation at t; action: ``[E]`` move made at t; reward: ``[E]``
         its reward to the mover; root_value: ``[E]`` search value from ``to_play``'s view;
         policy: ``[E, A]``; to_play: ``[E]``; legal: ``[E, A]``.
-      extras: optional name -> ``[E, ...]``, a subset of ``buf.extras``.
+      extras: the extra fields of these positions, a pytree like ``buf.extras`` with leaves
+        ``[E, ...]``; None leaves them as they were.
     """
     g = _target_slots(buf, slots, active.astype(bool))
 
     def put(field: jax.Array, value: jax.Array) -> jax.Array:
         return field.at[g, t].set(value.astype(field.dtype), mode="drop")
 
-    new_extras = dict(buf.extras)
-    for name, value in (extras or {}).items():
-        new_extras[name] = put(buf.extras[name], value)
+    new_extras = buf.extras if extras is None else jax.tree.map(put, buf.extras, extras)
     return buf.replace(
         obs=put(buf.obs, obs),
         actions=put(buf.actions, action),
@@ -366,6 +368,7 @@ def gather_obs(buf: ReplayBuffer, game_idx: jax.Array, pos: jax.Array) -> jax.Ar
     return buf.obs[game_idx, pos]
 
 
-def gather_extras(buf: ReplayBuffer, game_idx: jax.Array, pos: jax.Array) -> dict[str, jax.Array]:
-    """name -> ``[B, ...]`` extra per-position fields at the sampled positions."""
-    return {name: field[game_idx, pos] for name, field in buf.extras.items()}
+def gather_extras(buf: ReplayBuffer, game_idx: jax.Array, pos: jax.Array) -> Any:
+    """The extra per-position fields at the sampled positions: ``buf.extras`` with ``[B, ...]``
+    leaves."""
+    return jax.tree.map(lambda field: field[game_idx, pos], buf.extras)

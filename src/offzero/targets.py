@@ -27,15 +27,13 @@ Everything here is written for one sample and batched with ``vmap`` (:func:`make
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import chex
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-if TYPE_CHECKING:
-    from offzero.replay import ReplayBuffer
+from offzero.replay import ReplayBuffer
+from offzero.returns import n_step_value
 
 
 @struct.dataclass
@@ -57,56 +55,6 @@ class Targets:
     actions: jax.Array
     mask: jax.Array
     grad_scale: jax.Array
-
-
-def n_step_value(
-    rewards: jax.Array,
-    to_play: jax.Array,
-    length: jax.Array,
-    j: jax.Array,
-    bootstrap_value: jax.Array,
-    *,
-    td_steps: int,
-    discount: float | jax.Array,
-    two_player: bool,
-    legacy_sign: bool = False,
-) -> jax.Array:
-    """The value target ``z_j`` of position ``j`` of one game (muzero-general ``compute_target_value``).
-
-    Args:
-      rewards: ``[T]`` ``rewards[t]`` earned by ``to_play[t]`` for the move at ``t``.
-      to_play: ``[T+1]`` player to move at each position.
-      length: ``[]`` int, number of moves ``T_g`` of the game.
-      j: ``[]`` int, the position (any value >= 0; ``j >= T_g`` gives 0).
-      bootstrap_value: ``[]`` value of position ``j + td_steps`` from ``to_play[j+td_steps]``'s
-        view; used only if ``j + td_steps < T_g``.
-      td_steps: static n of the n-step return.
-      discount: gamma, a float or ``[]`` array.
-      two_player: static; if False all signs are +.
-      legacy_sign: static; paper-era (wrong, SPEC §0 V1) reward sign, + iff
-        ``to_play[j] == to_play[j+1+i]``. For ablation only.
-
-    Returns:
-      ``[]`` float32 ``z_j``.
-    """
-    max_len = rewards.shape[0]
-    i = jnp.arange(td_steps)
-    move = j + i  # reward_history[j+1+i] = rewards[j+i], earned by to_play[j+i]
-    gamma = jnp.asarray(discount, jnp.float32)
-    powers = gamma ** i.astype(jnp.float32)
-    r = rewards[jnp.clip(move, 0, max_len - 1)]
-    boot_pos = j + td_steps
-    if two_player:
-        me = to_play[jnp.clip(j, 0, max_len)]
-        mover = to_play[jnp.clip(move + int(legacy_sign), 0, max_len)]
-        reward_sign = jnp.where(mover == me, 1.0, -1.0)
-        boot_sign = jnp.where(to_play[jnp.clip(boot_pos, 0, max_len)] == me, 1.0, -1.0)
-    else:
-        reward_sign = jnp.ones_like(powers)
-        boot_sign = jnp.float32(1.0)
-    reward_term = jnp.sum(jnp.where(move < length, reward_sign * powers * r, 0.0))
-    boot = gamma ** jnp.float32(td_steps) * boot_sign * bootstrap_value
-    return reward_term + jnp.where(boot_pos < length, boot, 0.0)
 
 
 def bootstrap_positions(

@@ -1,0 +1,121 @@
+"""The learner: one MuZero update of one seed, with the paper's four-way loss.
+
+A train step (muzero-general's ``Trainer.update_weights``, plus the paper's simulated targets):
+
+1. sample B positions from the replay buffer by two-level prioritised replay,
+2. the on-policy targets (:func:`offzero.targets.make_targets`), bootstrapping from the current
+   network's value ``td_steps`` positions on (muzero-general's reanalysed bootstrap),
+3. unroll the model K steps along the real actions and, if the simulated targets are on, along
+   the stored greedy-path actions from the same representation (the paper's Eq. 8),
+4. ``alpha' l_value_real + beta' l_policy_real + gamma' l_value_sim + delta' l_policy_sim``
+   (:mod:`offzero.loss`), weights normalised as in the paper's Eq. 9-10,
+5. an optax update, and new priorities ``|v - z|^per_alpha`` for the sampled positions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from offzero import replay, targets
+from offzero.config import Config
+from offzero.loss import apply_train, normalise_weights, trajectory_loss, unroll_train
+from offzero.networks import Network
+from offzero.offpolicy import OffPolicyTargets
+from offzero.schedules import lr_schedule, weights_at
+from offzero.state import TrainState
+from offzero.support import support_to_scalar
+
+
+def make_optimizer(cfg: Config) -> optax.GradientTransformation:
+    """Adam with coupled L2 (torch ``Adam(weight_decay)``) and :func:`lr_schedule`."""
+    return optax.chain(
+        optax.add_decayed_weights(cfg.weight_decay),
+        optax.scale_by_adam(b1=0.9, b2=0.999, eps=1e-8),
+        optax.scale_by_learning_rate(lr_schedule(cfg)),
+    )
+
+
+def make_loss(cfg: Config, net: Network) -> Callable:
+    """``loss(params, obs [B], tg: Targets, sim: OffPolicyTargets | None, is_weight [B],
+    weights [4]) -> (loss, (predicted values [B, K+1], metrics, batch_stats | None))``."""
+    K, B = cfg.num_unroll_steps, cfg.batch_size
+    options = dict(support_size=cfg.support_size, value_loss_weight=cfg.value_loss_weight)
+
+    def loss_fn(params, obs, tg: targets.Targets, sim: OffPolicyTargets | None, is_weight,
+                weights):
+        # Training mode: a net with BatchNorm normalises by the batch here (and only here), and
+        # its running averages are threaded through and returned (without: plain applies).
+        s0, variables = apply_train(net, params, obs, method="represent")
+        real_unroll, variables = unroll_train(net, variables, s0, tg.actions)
+        real = trajectory_loss(real_unroll, tg.value, tg.reward, tg.policy, tg.grad_scale,
+                               **options)
+        w = normalise_weights(weights)
+        per_sample = w[0] * real.value + w[1] * real.policy
+        metrics = dict(value_loss=jnp.mean(real.value_ce), reward_loss=jnp.mean(real.reward_ce),
+                       policy_loss=jnp.mean(real.policy_ce))
+        if sim is not None:  # the greedy-path unroll from the same representation
+            sim_unroll, variables = unroll_train(net, variables, s0, sim.actions)
+            simulated = trajectory_loss(sim_unroll, sim.value, sim.reward, sim.policy,
+                                        jnp.full((B,), float(K)), **options)
+            per_sample = per_sample + w[2] * simulated.value + w[3] * simulated.policy
+            metrics.update(
+                sim_value_loss=jnp.mean(simulated.value_ce),
+                sim_reward_loss=jnp.mean(simulated.reward_ce),
+                sim_policy_loss=jnp.mean(simulated.policy_ce),
+                z0_gap=jnp.mean(jnp.abs(sim.value[:, 0] - tg.value[:, 0])),
+            )
+        loss = jnp.mean(is_weight * per_sample)
+        return loss, (real.predicted_values, dict(metrics, loss=loss), variables.get("batch_stats"))
+
+    return loss_fn
+
+
+def make_learner(cfg: Config, env: Any, net: Network, tx: optax.GradientTransformation,
+                 uses_offpolicy: bool) -> Callable:
+    """``train_step(ts: TrainState, key) -> (TrainState, (metrics, did_update))``. No update
+    (and ``did_update`` False) until the buffer holds a finished game or after ``cfg.steps``."""
+    K, B, obs_shape = cfg.num_unroll_steps, cfg.batch_size, env.observation_shape
+    target_options = dict(num_unroll_steps=K, td_steps=cfg.td_steps, discount=cfg.discount,
+                          two_player=env.num_players == 2, num_actions=env.num_actions)
+    loss_fn = make_loss(cfg, net)
+
+    def value_of(params, obs):
+        s = net.apply(params, obs, method="represent")
+        _, value_logits = net.apply(params, s, method="predict")
+        return support_to_scalar(value_logits, cfg.support_size)
+
+    def train_step(ts: TrainState, key):
+        k_sample, k_target = jax.random.split(key)
+        buf = ts.buffer
+        g, pos, is_weight = replay.sample(buf, k_sample, B)
+        bpos = jax.vmap(lambda gi, pi: targets.bootstrap_positions(buf, gi, pi, K, cfg.td_steps))(
+            g, pos)
+        obs_b = buf.obs[g[:, None], bpos].reshape((B * (K + 1), *obs_shape))
+        v_boot = jax.lax.stop_gradient(value_of(ts.params, obs_b)).reshape(B, K + 1)
+        tg = targets.make_targets(buf, g, pos, v_boot, k_target, **target_options)
+        weights = weights_at(cfg, ts.weights, ts.decay, ts.train_step)
+        sim = replay.gather_extras(buf, g, pos) if uses_offpolicy else None
+        grads, (pred_v, metrics, batch_stats) = jax.grad(loss_fn, has_aux=True)(
+            ts.params, buf.obs[g, pos], tg, sim, is_weight, weights)
+        updates, opt_state = tx.update(grads, ts.opt_state, ts.params)
+        params = optax.apply_updates(ts.params, updates)
+        if batch_stats is not None:  # running averages: replaced, never optimised
+            params = dict(params, batch_stats=batch_stats)
+        priority = jnp.abs(pred_v - tg.value) ** cfg.per_alpha
+        do = replay.can_sample(buf) & (ts.train_step < cfg.steps)
+        keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(do, a, b), new, old)
+        metrics = dict(metrics, lr=lr_schedule(cfg)(ts.train_step))
+        metrics.update({f"w_{n}": w for n, w in zip("abgd", normalise_weights(weights), strict=True)})
+        ts = ts.replace(
+            params=keep(params, ts.params), opt_state=keep(opt_state, ts.opt_state),
+            buffer=replay.update_priorities(buf, g, pos, priority, active=do),
+            train_step=ts.train_step + do.astype(jnp.int32),
+        )
+        return ts, (metrics, do)
+
+    return train_step

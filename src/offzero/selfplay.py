@@ -1,0 +1,126 @@
+"""Self-play: one lock-step move of a seed's ``num_envs`` games, with the paper's targets.
+
+A move (the paper's Algorithm 2, for E games at once) is
+
+1. search at every game's current state (the :class:`~offzero.policies.SearchPolicy`),
+2. act (the policy's move rule) and ``env.step``,
+3. if the simulated targets are on: the greedy path through each search tree
+   (:func:`offzero.greedy_path.greedy_path`), searched again at its leaf when shorter than K
+   (:func:`offzero.greedy_path.extend_greedy_path`), replayed on a clone of the env state
+   (:func:`offzero.offpolicy.offpolicy_targets`) into :class:`~offzero.offpolicy.OffPolicyTargets`,
+4. write the position (and those targets) into the replay buffer; close finished games and
+   start new ones in their slots.
+
+Everything is pure and written for one seed; the trainer vmaps it over seeds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mctx
+
+from offzero import offpolicy, replay
+from offzero.config import Config, base_weights
+from offzero.greedy_path import extend_greedy_path, greedy_path
+from offzero.networks import Network
+from offzero.policies import SearchPolicy
+from offzero.schedules import temperature_at
+from offzero.search import make_recurrent_fn, make_root_fn, root_value
+from offzero.state import TrainState
+
+
+def offpolicy_enabled(cfg: Config) -> bool:
+    """Whether the simulated (greedy-path) targets are built: ``cfg.offpolicy`` if set, else
+    whenever the variant's gamma or delta is > 0."""
+    if cfg.offpolicy is not None:
+        return cfg.offpolicy
+    _, _, gamma, delta = base_weights(cfg)
+    return gamma > 0 or delta > 0
+
+
+def path_length(cfg: Config) -> int:
+    """L, the most actions a greedy path keeps: up to K + td_steps nodes (the paper's variable
+    look-ahead) and at least K; ``offpolicy_path=unroll`` keeps K, as Algorithm 2 steps its
+    clone only K times."""
+    K = cfg.num_unroll_steps
+    if cfg.offpolicy_path == "unroll":
+        return K
+    return max(K, min(K + cfg.td_steps, cfg.num_simulations + K))
+
+
+def make_simulated_targets(cfg: Config, env: Any, net: Network, policy: SearchPolicy,
+                           two_player: bool) -> Callable:
+    """``targets(params, key, out, state) -> (OffPolicyTargets [E, ...], path statistics)``:
+    the greedy path of each of E search outputs ``out``, extended to K at its leaf, replayed on
+    the env states ``state`` [E] (the states the search started from)."""
+    K, L = cfg.num_unroll_steps, path_length(cfg)
+    recurrent_fn = make_recurrent_fn(net, cfg.discount, two_player)
+    root_fn = make_root_fn(net)
+    options = dict(num_unroll_steps=K, td_steps=cfg.td_steps, discount=cfg.discount,
+                   two_player=two_player, bootstrap=cfg.offpolicy_bootstrap,
+                   past_end=cfg.offpolicy_end)
+
+    def targets(params, key, out: mctx.PolicyOutput, state):
+        k_extend, k_targets = jax.random.split(key)
+        path = greedy_path(out.search_tree, L, policy.path_root_action(out))
+        path, info = extend_greedy_path(
+            path, params=params, rng_key=k_extend,
+            root_fn=lambda p, _key, emb: root_fn(p, emb), recurrent_fn=recurrent_fn,
+            min_len=K, num_simulations=cfg.extension_simulations, policy_fn=policy.extend,
+            follow_policy_action=policy.follow_extension_action,
+        )
+        keys = jax.random.split(k_targets, state.step_count.shape[0])
+        sim = jax.vmap(lambda s, p, k: offpolicy.offpolicy_targets(env, s, p, k, **options))(
+            state, path, keys)
+        stats = dict(
+            path_len_before=jnp.mean(info.lengths_before.astype(jnp.float32)),
+            path_len_after=jnp.mean(info.lengths_after.astype(jnp.float32)),
+            frac_extended=jnp.mean(info.extended.astype(jnp.float32)),
+        )
+        return sim, stats
+
+    return targets
+
+
+def make_self_play(cfg: Config, env: Any, net: Network, policy: SearchPolicy) -> Callable:
+    """``move(ts: TrainState, key) -> (TrainState, path statistics)``: one lock-step move of the
+    seed's ``cfg.num_envs`` games (module docstring). The statistics are empty when the
+    simulated targets are off."""
+    E, two_player = cfg.num_envs, env.num_players == 2
+    simulated = (make_simulated_targets(cfg, env, net, policy, two_player)
+                 if offpolicy_enabled(cfg) else None)
+    v_reset, v_step = jax.vmap(env.reset), jax.vmap(env.step)
+    finish = dict(td_steps=cfg.td_steps, discount=cfg.discount, two_player=two_player,
+                  per_alpha=cfg.per_alpha)
+
+    def move(ts: TrainState, key):
+        k_search, k_act, k_reset, k_sim = jax.random.split(key, 4)
+        state = ts.env_state
+        out = policy.search(ts.params, k_search, state.observation, state.legal_action_mask, True)
+        action = policy.act(k_act, out, temperature_at(cfg, ts.train_step))
+        nxt = v_step(state, action)
+        # The clone starts from s_t, before the real action (docs/decisions.md), or from s_t+1
+        # as the paper's Algorithm 2 is printed (one step late; kept to reproduce its numbers).
+        clone = state if cfg.offpolicy_clone == "before" else nxt
+        sim, stats = (None, {}) if simulated is None else simulated(ts.params, k_sim, out, clone)
+        buf = replay.write_step(
+            ts.buffer, ts.slots, state.step_count, jnp.ones((E,), bool), state.observation,
+            action, nxt.reward, root_value(out.search_tree), out.action_weights,
+            state.current_player, state.legal_action_mask, sim,
+        )
+        buf = replay.finish(buf, ts.slots, nxt.step_count, nxt.observation, nxt.current_player,
+                            nxt.legal_action_mask, nxt.done, **finish)
+        fresh = v_reset(jax.random.split(k_reset, E))
+        done = nxt.done
+        env_state = jax.tree.map(
+            lambda f, s: jnp.where(done.reshape((E,) + (1,) * (s.ndim - 1)), f, s), fresh, nxt)
+        buf, new_slots = replay.allocate(buf, done)
+        ts = ts.replace(buffer=buf, env_state=env_state,
+                        slots=jnp.where(done, new_slots, ts.slots), env_steps=ts.env_steps + E)
+        return ts, stats
+
+    return move
