@@ -18,6 +18,7 @@ k+1 (the player to move at s^k).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -222,45 +223,35 @@ def extend_greedy_path(
     """Searches again from the leaf of every path shorter than K = ``min_len`` (the paper's
     "more simulations on the leaf node", section 3.1).
 
-    Each round runs one search of ``num_simulations`` with ``policy_fn`` over the whole batch,
-    rooted at each path's leaf embedding, takes the new tree's greedy path and splices it onto
-    the rows that are still shorter than K (other rows are left untouched), truncating at L. A
-    round adds >= 1 action, so K rounds suffice; the loop (a ``lax.while_loop``) stops as soon as
-    no row is short, or after ``max_rounds`` (default K). Cost: up to ``max_rounds`` full batched
-    searches, plus one `greedy_path` each; under ``vmap`` every instance waits for the slowest.
+    Each round (a ``lax.while_loop``) runs one search of ``num_simulations`` over the whole
+    batch from each path's leaf embedding and splices the new tree's greedy path onto the rows
+    still shorter than K, truncating at L; it stops when no row is short, or after
+    ``max_rounds`` (default K: a round adds >= 1 action). ``policy_fn`` is any mctx policy
+    function, called as ``policy_fn(params, rng_key, root, recurrent_fn, num_simulations=...,
+    invalid_actions=..., **policy_kwargs)``: ``mctx.muzero_policy`` (the default, without root
+    noise), ``mctx.gumbel_muzero_policy``, or a ``functools.partial`` of either.
 
-    ``policy_fn`` is any mctx policy function, called as ``policy_fn(params, rng_key, root,
-    recurrent_fn, num_simulations=..., invalid_actions=..., **policy_kwargs)`` and returning an
-    ``mctx.PolicyOutput`` whose ``search_tree`` is followed: ``mctx.muzero_policy`` (the default,
-    without root noise), ``mctx.gumbel_muzero_policy``, or a ``functools.partial`` of either.
-
-    Splice convention: the old leaf s^N is the new search's root and is not duplicated. Its
-    statistics (value, raw value, visits, policy, embedding) are replaced by the new root's:
-    mctx initialises a root with its network value as one visit, so the new root value is
-    (v_net + sum of S backed-up returns) / (S + 1) -- exactly the old leaf's single visit plus S
-    more, as muzero-general's ``override_root_with=leaf`` gives. The old policy there was
-    uniform (no visited child). The leaf keeps its ``node_indices`` entry; appended nodes get
-    ``mctx.Tree.UNVISITED`` (their tree is discarded) and ``segments`` = the round (1, 2, ...)
-    whose search supplied a node's statistics, including the replaced leaf's.
+    Splice convention: the old leaf s^N is the new search's root and is not duplicated; its
+    statistics are replaced by the new root's (mctx counts the root's network value as its
+    first visit, so this is the old leaf's visit plus S more, as muzero-general's
+    ``override_root_with=leaf``). It keeps its ``node_indices`` entry; appended nodes get
+    ``mctx.Tree.UNVISITED`` and ``segments`` = the round (1, 2, ...) that supplied a node.
 
     Randomness: round r (from 0) uses ``root_key, search_key = jax.random.split(
     jax.random.fold_in(rng_key, r))`` for ``root_fn`` and ``policy_fn``.
 
     Args:
       path: ``[B, ...]`` greedy paths, e.g. from `greedy_path`; L is taken from it.
-      params: forwarded to ``root_fn`` and ``recurrent_fn``.
-      rng_key: PRNG key.
-      root_fn: ``root_fn(params, rng_key, embedding [B, ...]) -> mctx.RootFnOutput``, the
-        prediction network at a (latent) embedding: prior logits ``[B, A]``, value ``[B]``, and
-        the embedding to search from (usually the same one).
+      params, rng_key: forwarded to ``root_fn``, ``recurrent_fn`` and ``policy_fn``.
+      root_fn: ``root_fn(params, rng_key, embedding [B, ...]) -> mctx.RootFnOutput``: the
+        prediction network at a leaf embedding.
       recurrent_fn: the search's ``mctx.RecurrentFn``.
       min_len: K, the minimum number of actions wanted (static, <= L).
       num_simulations: simulations per extra search (static).
       policy_fn: the mctx policy function that searches from each leaf (see above).
-      follow_policy_action: start each new segment with the search's ``action`` (the
-        ``root_action`` of `greedy_path`; right for ``gumbel_muzero_policy``, whose action is a
-        most visited child) rather than the first most visited child (``muzero_policy`` samples
-        its ``action``).
+      follow_policy_action: start each new segment with the search's ``action`` (right for
+        ``gumbel_muzero_policy``, whose action is a most visited child; ``muzero_policy``
+        samples its action) instead of the first most visited child.
       max_rounds: most extra searches (an int or int array; may be traced); defaults to K.
       invalid_actions: ``[B, A]`` mask (1 = invalid) for every new root, or a function of the
         leaf embedding returning one; None: all actions valid, as at interior nodes.
@@ -274,26 +265,18 @@ def extend_greedy_path(
     if not 0 <= min_len <= max_len:
         raise ValueError(f"min_len={min_len} must be in [0, max_len={max_len}].")
     max_rounds = min_len if max_rounds is None else max_rounds
-    batch_range = jnp.arange(path.lengths.shape[0])
+    search = functools.partial(
+        policy_fn, num_simulations=num_simulations, **policy_kwargs)
+    round_fn = functools.partial(
+        _extension_round, params=params, rng_key=rng_key, root_fn=root_fn,
+        recurrent_fn=recurrent_fn, search=search, min_len=min_len, invalid_actions=invalid_actions,
+        follow_policy_action=follow_policy_action)
 
     def cond(state):
         r, p = state
         return (r < max_rounds) & jnp.any(p.lengths < min_len)
 
-    def body(state):
-        r, p = state
-        need = p.lengths < min_len
-        root_key, search_key = jax.random.split(jax.random.fold_in(rng_key, r))
-        leaf = jax.tree.map(lambda e: e[batch_range, p.lengths], p.embeddings)
-        mask = invalid_actions(leaf) if callable(invalid_actions) else invalid_actions
-        out = policy_fn(params, search_key, root_fn(params, root_key, leaf), recurrent_fn,
-                        num_simulations=num_simulations, invalid_actions=mask, **policy_kwargs)
-        segment = greedy_path(out.search_tree, max_len,
-                              out.action if follow_policy_action else None)
-        p = jax.vmap(_splice_one, in_axes=(0, 0, 0, None))(p, segment, need, r + 1)
-        return r + 1, p
-
-    num_rounds, extended = jax.lax.while_loop(cond, body, (jnp.asarray(0, jnp.int32), path))
+    num_rounds, extended = jax.lax.while_loop(cond, round_fn, (jnp.asarray(0, jnp.int32), path))
     was_short = path.lengths < min_len
     return extended, ExtendInfo(
         lengths_before=path.lengths,
@@ -302,6 +285,23 @@ def extend_greedy_path(
         fraction_extended=jnp.mean(was_short.astype(jnp.float32)),
         num_rounds=num_rounds,
     )
+
+
+def _extension_round(state, *, params, rng_key, root_fn, recurrent_fn, search, min_len,
+                     invalid_actions, follow_policy_action):
+    """Round r of `extend_greedy_path`: one search from every leaf, spliced where still short."""
+    r, p = state
+    max_len = p.actions.shape[-1]
+    need = p.lengths < min_len
+    root_key, search_key = jax.random.split(jax.random.fold_in(rng_key, r))
+    batch_range = jnp.arange(p.lengths.shape[0])
+    leaf = jax.tree.map(lambda e: e[batch_range, p.lengths], p.embeddings)
+    mask = invalid_actions(leaf) if callable(invalid_actions) else invalid_actions
+    out = search(params, search_key, root_fn(params, root_key, leaf), recurrent_fn,
+                 invalid_actions=mask)
+    segment = greedy_path(out.search_tree, max_len, out.action if follow_policy_action else None)
+    p = jax.vmap(_splice_one, in_axes=(0, 0, 0, None))(p, segment, need, r + 1)
+    return r + 1, p
 
 
 def _value_targets_one(rewards: chex.Array, node_values: chex.Array, discounts: chex.Array,

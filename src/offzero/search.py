@@ -188,15 +188,30 @@ def make_search(
     (:func:`keyed_selection`), so a seed's search is the same alone or in a batch.
     """
     recurrent_fn = make_recurrent_fn(net, discount, two_player)
-    root_fn = make_root_fn(net)
     selection = dict(pb_c_init=pb_c_init, pb_c_base=pb_c_base, qtransform=QTRANSFORMS[qtransform])
     interior = functools.partial(mctx.muzero_action_selection, **selection)
     root_select = {
         "mctx": functools.partial(interior, depth=0),
         "muzero_general": functools.partial(muzero_general_root_selection, **selection),
     }[root_selection]
-    root_select = keyed_selection(root_select, root=True)
-    interior = keyed_selection(interior, root=False)
+    seeds_search = _seeds_search(
+        net, recurrent_fn, num_simulations=num_simulations,
+        root_select=keyed_selection(root_select, root=True),
+        interior=keyed_selection(interior, root=False),
+        noise_options=dict(alpha=dirichlet_alpha, fraction=dirichlet_fraction))
+    searches = {True: _one_seed(seeds_search, True), False: _one_seed(seeds_search, False)}
+
+    def search(params, key, obs, legal, noise: bool):
+        return searches[bool(noise)](params, key, obs, legal)  # noise is static (a Python bool)
+
+    return search
+
+
+def _seeds_search(net: Network, recurrent_fn: mctx.RecurrentFn, *, num_simulations: int,
+                  root_select: Callable, interior: Callable, noise_options: dict) -> Callable:
+    """``seeds_search(params, key, obs, legal, noise)``: the search of ``S`` seeds as one mctx
+    batch of ``S * B`` roots; every argument has a leading ``[S]`` axis."""
+    root_fn = make_root_fn(net)
 
     def seeds_recurrent_fn(params, rng, action, embedding):
         """``recurrent_fn`` over ``S * B`` roots with ``[S]`` stacked parameters."""
@@ -208,15 +223,13 @@ def make_search(
         return jax.tree.map(merge, out), merge(emb)
 
     def seeds_search(params, key, obs, legal, noise: bool):
-        """The search of ``S`` seeds at once: every argument has a leading ``[S]`` axis."""
         seeds, batch = obs.shape[0], obs.shape[1]
         keys = jax.vmap(lambda k: jax.random.split(k, 3))(key)  # noise, mctx, roots
         s0 = jax.vmap(lambda p, o: net.apply(p, o, method="represent"))(params, obs)
         root = jax.vmap(root_fn)(params, s0)
         if noise:
-            noisy = jax.vmap(lambda k, logits, ok: add_root_noise(
-                k, logits, ok, dirichlet_alpha, dirichlet_fraction))(keys[:, 0], root.prior_logits,
-                                                                     legal)
+            noisy = jax.vmap(lambda k, logits, ok: add_root_noise(k, logits, ok, **noise_options))(
+                keys[:, 0], root.prior_logits, legal)
             root = root.replace(prior_logits=noisy)
         # Root prior logits of illegal actions are already -1e9 when noise is on; mask always.
         root = root.replace(prior_logits=jnp.where(legal, root.prior_logits, _NEG))
@@ -233,30 +246,29 @@ def make_search(
         return mctx.PolicyOutput(action=jnp.argmax(weights, axis=-1).astype(jnp.int32),
                                  action_weights=weights, search_tree=tree)
 
-    def make_one(noise: bool) -> Callable:
-        @jax.custom_batching.custom_vmap
-        def one(params, key, obs, legal):
-            add = lambda x: x[None]
-            out = seeds_search(jax.tree.map(add, params), add(key), add(obs), add(legal), noise)
-            return jax.tree.map(lambda x: x[0], out)
+    return seeds_search
 
-        @one.def_vmap
-        def _seeds(axis_size, in_batched, params, key, obs, legal):
-            args = (params, key, obs, legal)
-            args = jax.tree.map(
-                lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *jnp.shape(x))),
-                args, tuple(in_batched))
-            out = seeds_search(*args, noise)
-            return out, jax.tree.map(lambda _: True, out)
 
-        return one
+def _one_seed(seeds_search: Callable, noise: bool) -> Callable:
+    """The search of one seed, which under ``jax.vmap`` over seeds becomes one call of
+    ``seeds_search`` over all of them (``jax.custom_batching.custom_vmap``)."""
 
-    searches = {True: make_one(True), False: make_one(False)}
+    @jax.custom_batching.custom_vmap
+    def one(params, key, obs, legal):
+        add = lambda x: x[None]
+        out = seeds_search(jax.tree.map(add, params), add(key), add(obs), add(legal), noise)
+        return jax.tree.map(lambda x: x[0], out)
 
-    def search(params, key, obs, legal, noise: bool):
-        return searches[bool(noise)](params, key, obs, legal)  # noise is static (a Python bool)
+    @one.def_vmap
+    def _seeds(axis_size, in_batched, params, key, obs, legal):
+        args = (params, key, obs, legal)
+        args = jax.tree.map(
+            lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *jnp.shape(x))),
+            args, tuple(in_batched))
+        out = seeds_search(*args, noise)
+        return out, jax.tree.map(lambda _: True, out)
 
-    return search
+    return one
 
 
 def root_value(tree: mctx.Tree) -> chex.Array:
