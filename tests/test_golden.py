@@ -1,0 +1,53 @@
+"""The split core trains exactly as the single closure it replaced.
+
+``tests/data/golden/<game>-<variant>.csv`` are the ``metrics.csv`` of six short runs made with the
+code before the core was split into self-play, learner, test games and schedules (search=muzero):
+
+    python experiments/run.py env=<game> [n=4] variant=<variant> steps=120 eval_every=40 \\
+        eval_episodes=4 seeds=2 out=<dir>
+
+Each test makes the same run now, as that command (run.py splits the CPU into one device per
+seed, which sets the order of XLA's reductions), and compares every column but ``wall_s``,
+exactly. The MiniGrid
+m0offv run (the greedy-path targets, the extension search and the cloned env all on) is in the
+default suite; the other five are slow-marked. Regenerate the files only for a deliberate change
+of behaviour, and say so in the commit.
+"""
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+RUN = Path(__file__).parents[1] / "experiments" / "run.py"
+
+GOLDEN = Path(__file__).parent / "data" / "golden"
+ARGS = dict(minigrid=["env=minigrid", "n=4"], tictactoe=["env=tictactoe"], cartpole=["env=cartpole"])
+SHORT = ["steps=120", "eval_every=40", "eval_episodes=4", "seeds=2"]
+
+
+def _rows(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(fh)]
+
+
+def _slow(game, variant):
+    return pytest.param(game, variant, marks=pytest.mark.slow)
+
+
+@pytest.mark.parametrize("game,variant", [
+    ("minigrid", "m0offv"), _slow("minigrid", "muzero"), _slow("tictactoe", "muzero"),
+    _slow("tictactoe", "m0offv"), _slow("cartpole", "muzero"), _slow("cartpole", "m0offv"),
+])
+def test_metrics_identical_to_the_unsplit_core(tmp_path, game, variant):
+    out = tmp_path / "run"
+    subprocess.run([sys.executable, str(RUN), *ARGS[game], f"variant={variant}", *SHORT,
+                    f"out={out}"], check=True, capture_output=True, timeout=600)
+    want, got = _rows(GOLDEN / f"{game}-{variant}.csv"), _rows(out / "metrics.csv")
+    assert len(got) == len(want)
+    assert list(got[0]) == list(want[0])
+    for i, (a, b) in enumerate(zip(want, got, strict=True)):
+        diff = {k: (a[k], b[k]) for k in a if a[k] != b[k]}
+        assert not diff, f"row {i} (seed {a['seed']}, eval {a['eval_index']}): {diff}"
