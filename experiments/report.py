@@ -3,7 +3,8 @@
 Reads ``metrics.csv`` and ``config.json`` of each run directory (a ``run.py`` run or a
 ``sweep.py`` cell), groups by (game, grid size, variant) and writes into ``DIR`` (default
 ``<first RUN_DIR>/report``): ``report.md`` (final return mean ± std over seeds beside the paper's
-Table 1 and the difference, IQM with a bootstrap 95% CI over seeds, Cartpole steps until solved)
+Table 1 and the difference, IQM with a bootstrap 95% CI over seeds, the mean test return over the
+whole run, Cartpole steps until solved, the step where MiniGrid's seed mean first reaches 9.5)
 and one figure per game/grid size (``curves-<game>.png`` and ``.svg``: the mean over seeds with a
 min-max band per variant, as the paper's figures).
 """
@@ -105,7 +106,16 @@ def curves(seed_rows: dict, key: str = "eval_return"):
     return steps.mean(0), vals.mean(0), vals.min(0), vals.max(0)
 
 
-def summarise(groups: dict) -> list[dict]:
+MINIGRID_REACH = 9.5  # MiniGrid's final returns saturate at 10: how soon a variant gets there
+
+
+def first_step_at(steps: np.ndarray, mean: np.ndarray, threshold: float) -> int | None:
+    """The mean train step of the first evaluation whose seed-mean return is >= ``threshold``."""
+    hit = np.nonzero(mean >= threshold)[0]
+    return int(steps[hit[0]]) if len(hit) else None
+
+
+def summarise(groups: dict, paper_columns: bool = True) -> list[dict]:
     table = []
     for (game, variant, setting), seed_rows in sorted(groups.items()):
         finals = np.array([rows[-1]["eval_return"] for rows in seed_rows.values()])
@@ -113,22 +123,25 @@ def summarise(groups: dict) -> list[dict]:
         row = dict(game=game, variant=variant, setting=setting, seeds=len(finals),
                    mean=float(finals.mean()),
                    std=float(finals.std()), iqm=iqm(finals), ci=(lo, hi))
-        paper = PAPER.get(game, {}).get(variant)
+        paper = PAPER.get(game, {}).get(variant) if paper_columns else None
         row["paper"] = paper
         row["diff"] = None if paper is None else row["mean"] - paper[0]
         if game == "tictactoe":
             row["opponent"] = float(np.mean([r[-1]["opponent_reward"] for r in seed_rows.values()]))
+        steps, mean, _, _ = curves(seed_rows)
+        row["area"] = float(mean.mean())  # mean test return over the run: speed and level
         if game == "cartpole":
-            steps, mean, _, _ = curves(seed_rows)
-            hit = np.nonzero(mean >= 195.0)[0]
-            row["solved"] = int(steps[hit[0]]) if len(hit) else None
+            row["solved"] = first_step_at(steps, mean, 195.0)
+        if game.startswith("minigrid"):
+            row["reach"] = first_step_at(steps, mean, MINIGRID_REACH)
         table.append(row)
     return table
 
 
 def markdown(table: list[dict]) -> str:
-    lines = ["| game | variant | seeds | final mean ± std | IQM [95% CI] | paper | ours − paper | extra |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| game | variant | seeds | final mean ± std | IQM [95% CI] | paper | ours − paper | "
+             "mean over the run | extra |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in table:
         paper = "—" if r["paper"] is None else f"{r['paper'][0]} ± {r['paper'][1]}"
         diff = "—" if r["diff"] is None else f"{r['diff']:+.2f}"
@@ -138,10 +151,13 @@ def markdown(table: list[dict]) -> str:
         if "solved" in r:
             extra = (f"steps until solved (195): {r['solved']} "
                      f"(paper {PAPER_STEPS_UNTIL_SOLVED.get(r['variant'], 'not solved')})")
+        if "reach" in r:
+            extra = f"seed mean >= {MINIGRID_REACH} at step {r['reach'] or 'never'}"
         lines.append(
             f"| {r['game']} | {label(r['variant'], r['setting'])} | {r['seeds']} | "
             f"{r['mean']:.2f} ± {r['std']:.2f} | "
-            f"{r['iqm']:.2f} [{r['ci'][0]:.2f}, {r['ci'][1]:.2f}] | {paper} | {diff} | {extra} |")
+            f"{r['iqm']:.2f} [{r['ci'][0]:.2f}, {r['ci'][1]:.2f}] | {paper} | {diff} | "
+            f"{r['area']:.2f} | {extra} |")
     return "\n".join(lines) + "\n"
 
 
@@ -177,6 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--no-paper", action="store_true",
+                        help="leave out the paper's Table 1 columns (runs not at its settings)")
     args = parser.parse_args(argv)
     missing = [d for d in args.runs if not (d / "metrics.csv").exists()]
     if missing:
@@ -184,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or args.runs[0] / "report"
     out.mkdir(parents=True, exist_ok=True)
     groups = load(args.runs)
-    table = summarise(groups)
+    table = summarise(groups, paper_columns=not args.no_paper)
     (out / "report.md").write_text("# offzero report\n\n" + markdown(table))
     figures(groups, out)
     print(out)
