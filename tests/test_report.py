@@ -65,3 +65,18 @@ def test_differently_configured_runs_get_separate_rows(tmp_path):
     assert "| minigrid-3 | m0off [offpolicy_clone=before] | 2 | 8.00 ± 2.00 |" in text
     assert "| minigrid-3 | m0off [offpolicy_clone=after] | 2 | 1.00 ± 1.00 |" in text
     assert "| minigrid-3 | muzero [offpolicy_clone=before] | 1 | 10.00 ± 0.00 |" in text
+
+
+def test_minigrid_reach_and_mean_over_the_run(tmp_path):
+    """Seed means 5, 9.5, 10 at steps 100, 200, 300: 9.5 is first reached at step 200 and the
+    mean over the run is 8.17; a variant that never gets there says so."""
+    _write_run(tmp_path / "m", "minigrid", "muzero", {0: [0, 9, 10], 1: [10, 10, 10]}, n=6)
+    _write_run(tmp_path / "o", "minigrid", "m0offv", {0: [0, 0, 5], 1: [0, 9, 9]}, n=6)
+    table = {r["variant"]: r for r in report.summarise(report.load([tmp_path / "m",
+                                                                    tmp_path / "o"]))}
+    assert table["muzero"]["reach"] == 200
+    np.testing.assert_allclose(table["muzero"]["area"], (5 + 9.5 + 10) / 3)
+    assert table["m0offv"]["reach"] is None
+    assert "at step never" in report.markdown([table["m0offv"]])
+    assert all(r["paper"] is None for r in report.summarise(
+        report.load([tmp_path / "m"]), paper_columns=False))
