@@ -202,3 +202,17 @@ def test_trainer_from_a_user_env_object():
     assert int(state.train_step) == 40
     assert np.isfinite(np.asarray(metrics["loss"])).all()
     assert np.asarray(metrics["eval_return"]).max() <= 1.0
+
+
+@pytest.mark.parametrize("overrides,needle", [
+    (dict(search="alphazero"), "search='alphazero' is unknown; allowed: muzero, gumbel"),
+    (dict(search="gumbel", qtransform="tree_minmax"), "qtransform=tree_minmax applies only to"),
+    (dict(search="gumbel", root_selection="muzero_general"), "root_selection=muzero_general"),
+    (dict(search="gumbel", gumbel_scale=-1.0), "gumbel_scale=-1.0 is out of range"),
+    (dict(search="gumbel", gumbel_considered_actions=1), "gumbel_considered_actions=1 is out"),
+])
+def test_search_keys_are_validated(overrides, needle):
+    from offzero.config import Config, ConfigError, resolve
+
+    with pytest.raises(ConfigError, match=needle.replace("(", r"\(").replace("[", r"\[")):
+        resolve(Config(env="minigrid", **overrides))
