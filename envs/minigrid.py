@@ -1,4 +1,5 @@
-"""MiniGrid(n): the paper's "MiniGrid", muzero-general's ``simple_grid`` (SPEC §5.3, §7.3).
+"""MiniGrid(n): the paper's "MiniGrid", muzero-general's ``simple_grid``
+(docs/decisions.md, "MiniGrid episode length and wall moves").
 
 An agent starts in the top-left cell (0, 0) of an n x n grid and must reach (n-1, n-1).
 Action 0 = Down (row + 1), action 1 = Right (col + 1). A move into the wall is a no-op, and both

@@ -3,7 +3,7 @@
 Each takes one (unbatched) ``TicTacToe`` state and plays for ``state.current_player``; vmap for
 batches. All are jit/vmap-able and deterministic given the key.
 
-* ``expert``: muzero-general's ``expert_action`` exactly (SPEC §5.2). A uniformly random legal
+* ``expert``: muzero-general's ``expert_action`` exactly. A uniformly random legal
   cell is drawn first; then lines are scanned in the order row 0, col 0, row 1, col 1, row 2,
   col 2, main diagonal, anti-diagonal. A line with |sum| == 2 sets the action to its (only) empty
   cell and, if the two marks are the expert's own, wins at once. Net priority: the first win in

@@ -1,4 +1,4 @@
-"""TicTacToe as a pure JAX two-player environment (SPEC §5.2).
+"""TicTacToe as a pure JAX two-player environment (muzero-general's ``games/tictactoe.py``).
 
 Board cells hold +1 (player 0, who moves first), -1 (player 1) or 0 (empty); actions 0..8 are
 cells in row-major order, ``(action // 3, action % 3)``. The mover who completes a row, column or
@@ -12,7 +12,8 @@ Illegal moves (design choice). The original (muzero-general) silently overwrites
 cell. Here an occupied cell is illegal and follows the shared contract of ``core.finish_step``:
 the board is left unchanged, the episode terminates with reward 0 and ``illegal_action = True``,
 so callers can always detect it. For greedy paths below the MCTS root that contain illegal moves
-(SPEC §6.3), this makes the clone absorbing from the illegal move on.
+(docs/decisions.md, "Illegal moves end the episode"), this makes the clone absorbing from the
+illegal move on.
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ from offzero.envs.core import State, check_action, check_state, finish_step
 
 WIN_REWARD = 20.0
 
-# The 8 lines in the expert's scan order (SPEC §5.2): row 0, col 0, row 1, col 1, row 2, col 2,
-# main diagonal, anti-diagonal. Cells are flat row-major indices.
+# The 8 lines in the scan order of muzero-general's expert_action: row 0, col 0, row 1, col 1,
+# row 2, col 2, main diagonal, anti-diagonal. Cells are flat row-major indices.
 LINES = np.array(
     [[0, 1, 2], [0, 3, 6], [3, 4, 5], [1, 4, 7], [6, 7, 8], [2, 5, 8], [0, 4, 8], [2, 4, 6]],
     dtype=np.int32,

@@ -23,7 +23,7 @@ EVAL_KEYS = {"eval_episodes": None, "eval_noise": None, "eval_seed": 0, "same_ke
 TYPES = {"eval_episodes": 1, "eval_noise": True}
 EVAL_HELP = {
     "eval_episodes": "test games per seed (and variant); default: the run's",
-    "eval_noise": "root Dirichlet noise in the test games (muzero-general adds it, SPEC 7.16); "
+    "eval_noise": "root Dirichlet noise in the test games (muzero-general adds it too); "
                   "default: the run's",
     "eval_seed": "which set of test-game keys (any integer; 0 by default)",
     "same_keys": "use the keys of the run's own evaluation at that checkpoint instead (with the "

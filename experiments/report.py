@@ -21,7 +21,7 @@ import numpy as np
 
 from offzero.config import Config
 
-# Paper Table 1 (SPEC §6.8): final reward mean ± spread; TicTacToe: (muzero, opponent) reward.
+# The paper's Table 1: final reward mean ± spread; TicTacToe: (muzero, opponent) reward.
 PAPER = {
     "cartpole": {"muzero": (306, 136), "m0off": (123, 74), "m0gb": (178, 92),
                  "m0offv": (250, 131), "m0all": (223, 93), "decay": (253, 121),

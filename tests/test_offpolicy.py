@@ -1,4 +1,5 @@
-"""Known-answer tests for offzero.offpolicy (SPEC §6.3, §6.4): clone rollouts and simulated targets.
+"""Known-answer tests for offzero.offpolicy (Algorithm 2): clone rollouts and simulated targets
+(docs/decisions.md, "The off-policy targets").
 
 Every expected number below is worked out by hand in the comments. Paths are hand-built
 ``GreedyPath`` values (one unbatched path, as ``offpolicy_targets`` takes them) that follow the

@@ -1,4 +1,5 @@
-"""Tests of the replay buffer (offzero.replay, SPEC §3.1-3.2, §9): storage, PER sampling, priorities."""
+"""Tests of the replay buffer (offzero.replay, muzero-general's two-level PER): storage, sampling,
+priorities."""
 
 from __future__ import annotations
 
@@ -167,7 +168,7 @@ def test_is_weights_exact():
 
 def test_inverse_cdf_never_draws_a_zero_weight_index_when_the_cdf_rounds():
     # XLA's CPU cumsum can step up by an ulp across zero weights, and u can round up to the
-    # total: hand-built CDFs with both, as in the NaN of BUILD_NOTES session 8.
+    # total: hand-built CDFs with both, as in BUILD_NOTES.md, "The NaN from the replay sampler".
     weights = jnp.array([[1.0, 0.0, 0.0, 2.0, 0.0, 0.0]] * 4)
     d = 1e-6
     cdf = jnp.array([[1.0, 1 + d, 1 + 2 * d, 3.0, 3 + d, 3 + d]] * 4)

@@ -122,7 +122,7 @@ def test_tree_minmax_bounds_include_the_root_as_muzero_general():
         raw_values=jnp.array([2.0, 0.0, 0.0]), children_discounts=jnp.full((3, 2), 0.5))
     # edges: Q = 0.5, 1.5 (root), 1.5 (node 1, action 0); the root entry 0.5 * 2/3 = 1/3 is the min
     np.testing.assert_allclose(qtransform_tree_minmax(tree, 0), [1 / 7, 1.0], rtol=1e-6)
-    # the config names: tree_minmax_root is this; tree_minmax keeps sessions 1-6's edge bounds
+    # the config names: tree_minmax_root is this; tree_minmax keeps the edge-only bounds
     np.testing.assert_allclose(QTRANSFORMS["tree_minmax_root"](tree, 0), [1 / 7, 1.0], rtol=1e-6)
     np.testing.assert_allclose(QTRANSFORMS["tree_minmax"](tree, 0), [0.0, 1.0], rtol=1e-6)
     # one visited edge (Q = 2 + 0.5 * 1 = 2.5) and the root entry 0.5 * 1: max > min already, so

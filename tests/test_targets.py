@@ -1,4 +1,4 @@
-"""Known-answer tests for the on-policy targets (offzero.targets, SPEC §3.3-3.6)."""
+"""Known-answer tests for the on-policy targets (offzero.targets, muzero-general's make_target)."""
 
 from __future__ import annotations
 
@@ -235,7 +235,7 @@ def test_tictactoe_signed_monte_carlo(winner):
     np.testing.assert_allclose(out.value, [expected[length - 2], expected[length - 1], 0, 0])
     np.testing.assert_allclose(out.reward, [0, 0, 20, 0])  # the win is the reward into j = T
     legacy = target(buf, g, 0, [7.0] * 4, legacy_sign=True, **kw)
-    assert float(legacy.value[0]) == -expected[0]  # paper-era sign (SPEC §0 V1) is flipped
+    assert float(legacy.value[0]) == -expected[0]  # the paper-era sign is flipped
 
 
 def test_tictactoe_initial_priorities_from_signed_targets():

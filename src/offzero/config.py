@@ -1,6 +1,7 @@
 """One typed config, the paper's per-game presets, the variants, and validation.
 
-Every field left ``None`` is filled from the preset of the chosen game (SPEC §5 "Paper values"),
+Every field left ``None`` is filled from the preset of the chosen game (the paper's parameters of
+section 4; docs/decisions.md for the ambiguous ones),
 so ``Config(env="cartpole")`` after :func:`resolve` is the paper's Cartpole run. Shape-setting
 fields (simulations, unroll steps, batch, grid size, ...) are static Python values; the loss
 weights alpha, beta, gamma, delta become arrays inside the compiled program, so variants can be
@@ -17,7 +18,7 @@ SEARCHES = ("muzero", "gumbel")
 VARIANTS = ("muzero", "m0off", "m0gb", "m0offv", "m0all", "decay", "decay_vp")
 QTRANSFORMS = ("parent_siblings", "tree_minmax", "tree_minmax_root")
 
-# (alpha, beta, gamma, delta) of SPEC §6.6; the decaying variants start from these weights.
+# (alpha, beta, gamma, delta) of the paper's Table 1; the decaying variants start from these weights.
 VARIANT_WEIGHTS = {
     "muzero": (1.0, 1.0, 0.0, 0.0),
     "m0off": (0.0, 0.0, 1.0, 1.0),
@@ -28,7 +29,7 @@ VARIANT_WEIGHTS = {
     "decay_vp": (1.0, 1.0, 1.0, 1.0),
 }
 
-# Piecewise-constant decay of gamma (and delta for decay_vp), SPEC §6.7: boundaries in train
+# Piecewise-constant decay of gamma (and delta for decay_vp), the paper's Table 2: boundaries in train
 # steps, multiplying the starting weight by 1, 0.5, then 0.
 DECAY_BOUNDARIES = {"cartpole": (6250, 12500), "tictactoe": (6250, 12500), "minigrid": (5000, 10000)}
 
@@ -58,8 +59,8 @@ class Config:
     dirichlet_fraction: float = 0.25  # root noise mixing fraction
     pb_c_init: float = 1.25  # pUCT c1
     pb_c_base: float = 19652.0  # pUCT c2
-    root_selection: str = "mctx"  # mctx | muzero_general (random first root visit, SPEC 2.2)
-    qtransform: str = "parent_siblings"  # parent_siblings (mctx) | tree_minmax | tree_minmax_root (SPEC 2.3)
+    root_selection: str = "mctx"  # mctx | muzero_general (random first root visit, as its select_child)
+    qtransform: str = "parent_siblings"  # parent_siblings (mctx) | tree_minmax | tree_minmax_root
     gumbel_scale: float = 1.0  # search=gumbel: scale of the root Gumbel noise in self-play
     gumbel_considered_actions: int = 16  # search=gumbel: actions sequential halving starts with
     temperatures: list[float] | None = None  # visit-count temperatures, switched at...
@@ -97,9 +98,9 @@ class Config:
     extension_simulations: int | None = None  # budget per extra search at a short path's leaf
     offpolicy: bool | None = None  # build the simulated targets (None: iff gamma or delta > 0)
     offpolicy_bootstrap: str = "tree"  # tree | network: value used at the end of a greedy path
-    offpolicy_clone: str = "before"  # before (s_t, SPEC 7.4) | after (s_t+1: paper's listing, off by one)
-    offpolicy_end: str = "absorb"  # absorb (SPEC 6.3) | continue (the clone ignores done, as Algorithm 2)
-    offpolicy_path: str = "full"  # full (whole greedy path, SPEC 6.4) | unroll (K steps: Algorithm 2)
+    offpolicy_clone: str = "before"  # before (s_t) | after (s_t+1: the paper's Algorithm 2, off by one)
+    offpolicy_end: str = "absorb"  # absorb (targets end with the clone) | continue (ignore done: Algorithm 2)
+    offpolicy_path: str = "full"  # full (the whole greedy path) | unroll (K steps: Algorithm 2)
     # Evaluation.
     eval_every: int | None = None  # train steps between evaluations
     eval_episodes: int | None = None  # test games per seed and evaluation
@@ -275,5 +276,5 @@ def base_weights(c: Config) -> tuple[float, float, float, float]:
 
 
 def decays(c: Config) -> tuple[bool, bool]:
-    """Whether gamma and delta follow the game's piecewise-constant decay (SPEC §6.7)."""
+    """Whether gamma and delta follow the game's piecewise-constant decay (the paper's Table 2)."""
     return c.variant in ("decay", "decay_vp"), c.variant == "decay_vp"

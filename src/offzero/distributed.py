@@ -76,7 +76,7 @@ def configure_cpu_devices(requested: int, entries: list[int], num_processes: int
     Why: our per-entry ops are small, and XLA's intra-op threads cost more than they gain on them
     (TicTacToe, 10 seeds: one single-threaded core does 92% of what both cores do by default).
     One single-threaded device per core, each vmapping its own block of entries (``per_entry``),
-    uses the cores in parallel instead (measured in BUILD_NOTES, session 4).
+    uses the cores in parallel instead (docs/performance.md, "One single-threaded device per core").
     """
     import importlib.util
     import os

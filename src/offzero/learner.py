@@ -6,9 +6,9 @@ A train step (muzero-general's ``Trainer.update_weights``, plus the paper's simu
 2. the on-policy targets (:func:`offzero.targets.make_targets`), bootstrapping from the current
    network's value ``td_steps`` positions on (muzero-general's reanalysed bootstrap),
 3. unroll the model K steps along the real actions and, if the simulated targets are on, along
-   the stored greedy-path actions from the same representation (the paper's Eq. 8),
+   the stored greedy-path actions from the same representation (the paper's section 3.2),
 4. ``alpha' l_value_real + beta' l_policy_real + gamma' l_value_sim + delta' l_policy_sim``
-   (:mod:`offzero.loss`), weights normalised as in the paper's Eq. 9-10,
+   (:mod:`offzero.loss`), each pair of weights normalised as in the paper's "Scaling",
 5. an optax update, and new priorities ``|v - z|^per_alpha`` for the sampled positions.
 """
 

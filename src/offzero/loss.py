@@ -1,4 +1,5 @@
-"""The MuZero unroll and its losses, with the paper's four-way weighting (SPEC §3.6, §4, §6.5).
+"""The MuZero unroll and its losses (muzero-general's ``Trainer.update_weights``), with the paper's
+four-way weighting (section 3.2; docs/decisions.md, "Combined loss").
 
 Per sample, one trajectory of K+1 predictions gives a *value* loss (reward cross-entropy for
 k >= 1 plus ``value_loss_weight`` * value cross-entropy) and a *policy* loss (policy
@@ -35,7 +36,7 @@ def unroll(net: Network, params, s0: jax.Array, actions: jax.Array) -> Unroll:
     """Unrolls dynamics from ``s0 [B, E]`` with ``actions[:, k]`` feeding step k >= 1.
 
     The normalised hidden state's gradient is halved between steps; the reward head reads the
-    un-normalised state and is not scaled (SPEC §4.1).
+    un-normalised state and is not scaled (muzero-general's ``update_weights`` hook on the hidden state).
     """
     p0, v0 = net.apply(params, s0, method="predict")
 
@@ -117,8 +118,8 @@ def trajectory_loss(
 ) -> TrajectoryLoss:
     """Losses of one unroll against ``[B, K+1]`` scalar targets and ``[B, K+1, A]`` policies.
 
-    Steps k >= 1 have their gradient divided by ``grad_scale [B]`` (SPEC §3.6); the step-0 reward
-    loss is skipped.
+    Steps k >= 1 have their gradient divided by ``grad_scale [B]`` (muzero-general's
+    ``gradient_scale_batch``); the step-0 reward loss is skipped.
     """
     k = jnp.arange(value_target.shape[1])
     value_ce = cross_entropy(scalar_to_support(value_target, support_size), out.value_logits)

@@ -1,5 +1,5 @@
-"""muzero-general's MuZero networks in flax: the fully connected model (SPEC §1) and its
-residual (ResNet) model.
+"""muzero-general's MuZero networks in flax: the fully connected model
+(``MuZeroFullyConnectedNetwork``) and its residual model (``MuZeroResidualNetwork``).
 
 Both expose three pure functions over a flat parameter tree (call them by name,
 ``net.apply(params, x, method="represent")``), with the hidden state always flat ``[B, E]``:
@@ -56,7 +56,8 @@ class MLP(nn.Module):
 
 def normalize_hidden(s: jax.Array, axis: int | tuple[int, ...] = -1) -> jax.Array:
     """Per-sample min-max scaling to [0, 1] over ``axis``; 1e-5 is *added* to scales below 1e-5
-    (SPEC §1.3). The residual model scales each channel over the board (``axis=(1, 2)``)."""
+    (muzero-general's ``representation`` and ``dynamics``). The residual model scales each
+    channel over the board (``axis=(1, 2)``)."""
     lo = jnp.min(s, axis=axis, keepdims=True)
     scale = jnp.max(s, axis=axis, keepdims=True) - lo
     scale = jnp.where(scale < 1e-5, scale + 1e-5, scale)
@@ -171,7 +172,8 @@ def torch_batch_norm(train: bool) -> nn.BatchNorm:
 
 class ResNetMuZeroNet(nn.Module):
     """muzero-general's residual model ("resnet", ``downsample`` off), the code's default
-    network for TicTacToe (SPEC §5.2: 1 block, 16 channels, reduced channels 16, head layers [8]).
+    network for TicTacToe (its ``games/tictactoe.py``: 1 block, 16 channels, reduced channels 16,
+    head layers [8]).
 
     Observations ``[C, H, W]`` are used as planes; flat ones ``[D]`` as one plane of 1 x D, as
     muzero-general shapes Cartpole and the grid. The hidden state is ``[H, W, channels]``,
@@ -184,7 +186,7 @@ class ResNetMuZeroNet(nn.Module):
     hold a ``batch_stats`` collection beside ``params``. Every method uses the running averages
     (self-play, searches, bootstrap values), except on ``net.clone(train=True)``, which
     normalises by the batch and must be applied with ``mutable=["batch_stats"]`` (the trainer's
-    unroll, :func:`offzero.loss.apply_train`). Without it (the default, as in sessions 1-7) the
+    unroll, :func:`offzero.loss.apply_train`). Without it (the default) the
     variables are one pure parameter tree.
     """
 

@@ -1,4 +1,5 @@
-"""Fixed-capacity replay buffer of whole games with muzero-general's two-level PER (SPEC §3.1-3.2).
+"""Fixed-capacity replay buffer of whole games with muzero-general's two-level PER
+(docs/decisions.md, "Prioritised replay").
 
 Games are written in place while they are played: :func:`allocate` gives a starting game a slot
 (FIFO over ``G`` slots, evicting the oldest), :func:`write_step` writes each move and
@@ -7,7 +8,7 @@ games (``lengths > 0``) are ever sampled. All functions are pure and jit/vmap-ab
 batch of ``E`` parallel envs that are not starting/active/finishing are no-ops (their scatter index
 is out of bounds and dropped).
 
-Layout (``G`` games, ``T`` = max moves, ``A`` actions), SPEC §2.7:
+Layout (``G`` games, ``T`` = max moves, ``A`` actions), muzero-general's ``GameHistory`` as arrays:
 
 * ``obs [G, T+1, *obs_shape]``: observation at position t (0 = reset, ``lengths[g]`` = final).
 * ``actions [G, T]``, ``rewards [G, T]``: move at t and its reward to its mover ``to_play[t]``
@@ -23,8 +24,8 @@ Sampling (:func:`sample`): ``P(g) ∝ max_t p[g, t]`` over finished games, ``P(t
 over ``t < lengths[g]``, IS weight ``1 / (N P(g) P(t|g))`` divided by the batch max, with ``N``
 the number of stored positions. ``PRIORITY_EPS`` is added to every valid position priority so a
 game (or a whole buffer) whose priorities are all zero stays samplable, uniformly over its
-positions, instead of producing NaN probabilities (SPEC §9); with priorities of order 1e-3 or
-more its effect on the distribution is below 1e-3 relative.
+positions, instead of producing NaN probabilities (docs/decisions.md, "Prioritised replay"); with
+priorities of order 1e-3 or more its effect on the distribution is below 1e-3 relative.
 
 When no game is finished, :func:`sample` returns ``game_idx = pos = 0`` and ``is_weight = 0``
 (all finite); the caller gates training on :func:`can_sample`. ``games_added > 0`` is not the
@@ -277,7 +278,8 @@ def _first_above(cdf: jax.Array, u: jax.Array, weights: jax.Array) -> jax.Array:
     Counting ``cdf <= u`` is the same in exact arithmetic, but XLA's cumsum does not keep a run of
     zero weights exactly flat on CPU: a zero-weight index (a game slot still being written, a
     position past a game's end) could be drawn with probability ~1 ulp, and its IS weight is then
-    1/0. Seen once: a 24-entry MiniGrid run drew an empty game slot (BUILD_NOTES, session 8).
+    1/0. Seen once: a 24-entry MiniGrid run drew an empty game slot (BUILD_NOTES.md, "The NaN from
+    the replay sampler").
     """
     positive = weights > 0
     hit = (cdf > u) & positive

@@ -1,4 +1,5 @@
-"""MuZero search through ``mctx.muzero_policy``, extended only through its hooks (SPEC §2).
+"""MuZero search through ``mctx.muzero_policy``, extended only through its hooks
+(docs/decisions.md, "Search through mctx's hooks").
 
 * the root comes from representation + prediction (``RootFnOutput``), with muzero-general's
   Dirichlet noise drawn over the *legal* root actions only (mctx's own noise is switched off),
@@ -39,7 +40,7 @@ def qtransform_tree_minmax(
 
     muzero-general keeps one MinMaxStats per search and widens it, during each backup, with
     ``reward + discount * value()`` of every node on the path, *the root included* (reward 0, its
-    value the mean return of the simulations, without its own network value; SPEC §2.3). Here the
+    value the mean return of the simulations, without its own network value). Here the
     bounds are the current Q of every visited edge plus that root entry (``include_root``): the
     same set, with current rather than historical values. The root entry matters most early: with
     one visited edge and no root entry, max == min and the raw Q (up to 10 on MiniGrid, against a
@@ -63,9 +64,10 @@ def qtransform_tree_minmax(
 
 
 QTRANSFORMS: dict[str, Callable] = {
-    # the bounds over the visited edges only: what sessions 1-6 ran, kept so their runs re-run
+    # the bounds over the visited edges only: the first form offered, kept so that runs made
+    # with it re-run unchanged (docs/decisions.md, "Q normalisation")
     "tree_minmax": functools.partial(qtransform_tree_minmax, include_root=False),
-    # with muzero-general's root entry too (SPEC §2.3)
+    # with muzero-general's root entry too (its backpropagate updates MinMaxStats with the root)
     "tree_minmax_root": qtransform_tree_minmax,
     "parent_siblings": mctx.qtransform_by_parent_and_siblings,
 }
@@ -95,7 +97,7 @@ def muzero_general_root_selection(
 
     muzero-general's root visit count is the sum of its children's visits: the root's own network
     value is not a visit. So the first simulation scores every child 0 and picks one uniformly at
-    random, and exact ties are broken uniformly (SPEC §2.2). mctx instead starts the root at one
+    random, and exact ties are broken uniformly (its ``select_child``). mctx instead starts the root at one
     visit, which sends the first simulation to the highest prior. ``tree`` is unbatched.
     """
     visits = tree.children_visits[node_index]
@@ -273,7 +275,7 @@ def _one_seed(seeds_search: Callable, noise: bool) -> Callable:
 
 def root_value(tree: mctx.Tree) -> chex.Array:
     """muzero-general's root value: the mean backed-up return, *excluding* the root's own network
-    value that mctx counts as the root's first visit (SPEC §2.10). ``[B]``."""
+    value that mctx counts as the root's first visit (docs/decisions.md, "Root value"). ``[B]``."""
     root = mctx.Tree.ROOT_INDEX
     return _simulation_mean(tree.node_values[:, root], tree.node_visits[:, root],
                             tree.raw_values[:, root])

@@ -1,4 +1,5 @@
-"""Categorical value/reward support of muzero-general (SPEC §1.6).
+"""Categorical value/reward support of muzero-general (its ``scalar_to_support`` and
+``support_to_scalar``).
 
 Scalars are squashed by ``h(x) = sign(x)(sqrt(|x|+1) - 1) + eps*x`` (eps = 0.001) and written as a
 two-hot distribution over the ``2S+1`` integer atoms ``-S..S`` of the squashed space.

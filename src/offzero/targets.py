@@ -1,6 +1,6 @@
-"""On-policy MuZero targets for one replay position (muzero-general ``make_target``, SPEC §3.3-3.6).
+"""On-policy MuZero targets for one replay position (muzero-general's ``make_target``).
 
-Indexing follows the buffer layout of :mod:`offzero.replay` (SPEC §2.7): position ``t`` of a game
+Indexing follows the buffer layout of :mod:`offzero.replay` (``GameHistory``): position ``t`` of a game
 of ``T_g = lengths[g]`` moves has observation ``obs[t]`` (``t = 0 .. T_g``), and the move made
 there is ``actions[t]`` with reward ``rewards[t]`` to its mover ``to_play[t]``. In
 muzero-general's words ``action_history[j] = actions[j-1]`` and ``reward_history[j] =
@@ -18,9 +18,10 @@ j > T_g    0            0                   uniform 1/A      uniformly random ac
 
 ``z_j`` is the n-step return (n = ``td_steps``, discount gamma) seen by ``to_play[j]``: rewards
 ``reward_history[j+1 .. min(j+n, T_g)]`` plus, if ``b = j+n < T_g``, ``gamma^n`` times the
-bootstrap value at ``b``. With ``two_player`` the signs are the corrected (muzero-general HEAD,
-SPEC §0 V1) ones: a reward counts positive iff its mover ``to_play[m-1]`` is ``to_play[j]``; the
-bootstrap, given from ``to_play[b]``'s view, is negated iff ``to_play[b] != to_play[j]``.
+bootstrap value at ``b``. With ``two_player`` the signs are muzero-general's corrected ones
+(docs/decisions.md, "Two-player value signs"): a reward counts positive iff its mover
+``to_play[m-1]`` is ``to_play[j]``; the bootstrap, given from ``to_play[b]``'s view, is negated
+iff ``to_play[b] != to_play[j]``.
 
 Everything here is written for one sample and batched with ``vmap`` (:func:`make_targets`).
 """
@@ -46,7 +47,7 @@ class Targets:
       policy: ``[K+1, A]`` float32 root visit distributions (uniform for ``j >= T_g``).
       actions: ``[K+1]`` int32 action fed to dynamics step k (entry 0 unused, set to 0).
       mask: ``[K+1]`` bool, ``j <= T_g`` (a real observation exists at ``j``); informational.
-      grad_scale: ``[]`` float32, ``min(K, T_g + 1 - pos)`` (SPEC §3.6).
+      grad_scale: ``[]`` float32, ``min(K, T_g + 1 - pos)`` (muzero-general's ``gradient_scale_batch``).
     """
 
     value: jax.Array
@@ -100,7 +101,8 @@ def make_target(
       buf: the replay buffer.
       g: ``[]`` int game slot; pos: ``[]`` int position (``0 <= pos < T_g`` for real samples).
       bootstrap_values: ``[K+1]`` value of ``obs[g, bootstrap_positions(...)[k]]`` from the view of
-        the player to move there (the current network's: reanalysed bootstrap, SPEC §3.4).
+        the player to move there (the current network's; docs/decisions.md, "Reanalysed bootstrap at
+        batch time").
       key: PRNG key for the random actions past the end of the game.
       num_unroll_steps: static K. td_steps: static n. discount: gamma.
       two_player: static, signed value targets. num_actions: static A.
