@@ -1,8 +1,8 @@
 """Cartpole with gymnasium ``CartPole-v1`` dynamics, as a pure JAX environment.
 
-Matches ``gymnasium.envs.classic_control.CartPoleEnv`` (docs/decisions.md, "Cartpole termination
-angle"): Euler integration with
-tau = 0.02, force 10, gravity 9.8, cart mass 1, pole mass 0.1, pole half-length 0.5. The episode
+Matches ``gymnasium.envs.classic_control.CartPoleEnv`` (docs/decisions.md,
+"Cartpole termination angle"): Euler integration with tau = 0.02, force 10, gravity 9.8, cart
+mass 1, pole mass 0.1, pole half-length 0.5. The episode
 terminates when |x| > 2.4 or |theta| > 12 degrees and is truncated after 500 steps. The reward is
 1 for every step, the failing step included. Reset draws the 4-vector from U(-0.05, 0.05).
 

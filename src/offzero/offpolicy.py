@@ -91,9 +91,10 @@ def offpolicy_targets(
     """Targets for one position from its (unbatched) greedy ``path`` and env ``state`` at s_t.
 
     ``bootstrap``: "tree" uses the search's node values, "network" the network's value at each
-    node (``path.raw_values``). ``past_end``: "absorb" (docs/decisions.md, "The clone's episode
-    end": after it ends, absorbing targets) or "continue" (Algorithm 2 as printed: the clone
-    ignores ``done``, see :func:`clone_rollout`, and every node of the path keeps its targets).
+    node (``path.raw_values``). ``past_end``: "absorb" (after the clone's episode ends, absorbing
+    targets; docs/decisions.md, "The clone's episode end") or "continue" (Algorithm 2 as printed:
+    the clone ignores ``done``, see :func:`clone_rollout`, and every node of the path keeps its
+    targets).
     """
     K = num_unroll_steps
     L = path.actions.shape[0]

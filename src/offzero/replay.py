@@ -278,8 +278,8 @@ def _first_above(cdf: jax.Array, u: jax.Array, weights: jax.Array) -> jax.Array:
     Counting ``cdf <= u`` is the same in exact arithmetic, but XLA's cumsum does not keep a run of
     zero weights exactly flat on CPU: a zero-weight index (a game slot still being written, a
     position past a game's end) could be drawn with probability ~1 ulp, and its IS weight is then
-    1/0. Seen once: a 24-entry MiniGrid run drew an empty game slot (BUILD_NOTES.md, "The NaN from
-    the replay sampler").
+    1/0. Seen once: a 24-entry MiniGrid run drew an empty game slot
+    (BUILD_NOTES.md, "The NaN from the replay sampler").
     """
     positive = weights > 0
     hit = (cdf > u) & positive

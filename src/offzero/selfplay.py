@@ -103,9 +103,9 @@ def make_self_play(cfg: Config, env: Any, net: Network, policy: SearchPolicy) ->
         out = policy.search(ts.params, k_search, state.observation, state.legal_action_mask, True)
         action = policy.act(k_act, out, temperature_at(cfg, ts.train_step))
         nxt = v_step(state, action)
-        # The clone starts from s_t, before the real action (docs/decisions.md, "Where the clone
-        # starts"), or from s_t+1 as the paper's Algorithm 2 is printed (one step late; kept to
-        # reproduce its numbers).
+        # The clone starts from s_t, before the real action (docs/decisions.md,
+        # "Where the clone starts"), or from s_t+1 as the paper's Algorithm 2 is printed (one step
+        # late; kept to reproduce its numbers).
         clone = state if cfg.offpolicy_clone == "before" else nxt
         sim, stats = (None, {}) if simulated is None else simulated(ts.params, k_sim, out, clone)
         buf = replay.write_step(

@@ -101,8 +101,8 @@ def make_target(
       buf: the replay buffer.
       g: ``[]`` int game slot; pos: ``[]`` int position (``0 <= pos < T_g`` for real samples).
       bootstrap_values: ``[K+1]`` value of ``obs[g, bootstrap_positions(...)[k]]`` from the view of
-        the player to move there (the current network's; docs/decisions.md, "Reanalysed bootstrap at
-        batch time").
+        the player to move there (the current network's;
+        docs/decisions.md, "Reanalysed bootstrap at batch time").
       key: PRNG key for the random actions past the end of the game.
       num_unroll_steps: static K. td_steps: static n. discount: gamma.
       two_player: static, signed value targets. num_actions: static A.
