@@ -161,7 +161,29 @@ def markdown(table: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def figures(groups: dict, out: Path) -> list[Path]:
+def smooth(x: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving average over ``window`` evaluation points (1: unchanged)."""
+    x = np.asarray(x, float)
+    if window <= 1:
+        return x
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    i = np.arange(1, len(x) + 1)
+    lo = np.maximum(i - window, 0)
+    return (c[i] - c[lo]) / (i - lo)
+
+
+def mean_ci(vals: np.ndarray, reps: int = 1000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Percentile-bootstrap 95% CI of the mean over seeds at each evaluation (``vals [S, T]``)."""
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, vals.shape[0], (reps, vals.shape[0]))
+    means = vals[idx].mean(axis=1)  # [reps, T]
+    return np.percentile(means, 2.5, axis=0), np.percentile(means, 97.5, axis=0)
+
+
+def figures(groups: dict, out: Path, band: str = "minmax", window: int = 1) -> list[Path]:
+    """One figure per game; one panel per setting (e.g. ``search=gumbel``) when runs differ in
+    one. ``band``: "minmax" over seeds (the paper's figures) or "ci" (95% bootstrap CI of the
+    mean); ``window``: moving average over evaluation points."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -169,17 +191,26 @@ def figures(groups: dict, out: Path) -> list[Path]:
 
     written = []
     for game in sorted({g for g, _, _ in groups}):
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for (g, variant, setting), seed_rows in sorted(groups.items()):
-            if g != game:
-                continue
-            steps, mean, lo, hi = curves(seed_rows)
-            ax.plot(steps, mean, label=label(variant, setting))
-            ax.fill_between(steps, lo, hi, alpha=0.2)
-        ax.set_xlabel("training step")
-        ax.set_ylabel("test return (mean, min-max band over seeds)")
-        ax.set_title(game)
-        ax.legend(fontsize=8)
+        settings = sorted({st for g, _, st in groups if g == game})
+        fig, axes = plt.subplots(1, len(settings), figsize=(5 * len(settings) + 1, 4),
+                                 sharey=True, squeeze=False)
+        for ax, setting in zip(axes[0], settings, strict=True):
+            for (g, variant, st), seed_rows in sorted(groups.items()):
+                if g != game or st != setting:
+                    continue
+                n = min(len(v) for v in seed_rows.values())
+                vals = np.array([[rows[i]["eval_return"] for i in range(n)]
+                                 for rows in seed_rows.values()])
+                steps = np.array([[rows[i]["train_step"] for i in range(n)]
+                                  for rows in seed_rows.values()]).mean(0)
+                lo, hi = mean_ci(vals) if band == "ci" else (vals.min(0), vals.max(0))
+                ax.plot(steps, smooth(vals.mean(0), window), label=variant)
+                ax.fill_between(steps, smooth(lo, window), smooth(hi, window), alpha=0.2)
+            ax.set_xlabel("training step")
+            ax.set_title(f"{game} {setting}".strip())
+            ax.legend(fontsize=8)
+        what = "95% bootstrap CI of the mean" if band == "ci" else "min-max band over seeds"
+        axes[0][0].set_ylabel(f"test return (mean, {what})")
         fig.tight_layout()
         for ext in ("png", "svg"):
             path = out / f"curves-{game}.{ext}"
@@ -193,6 +224,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--band", choices=("minmax", "ci"), default="minmax",
+                        help="curves' band: min-max over seeds (the paper's) or 95%% CI of the mean")
+    parser.add_argument("--smooth", type=int, default=1,
+                        help="moving average over this many evaluation points")
     parser.add_argument("--no-paper", action="store_true",
                         help="leave out the paper's Table 1 columns (runs not at its settings)")
     args = parser.parse_args(argv)
@@ -204,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
     groups = load(args.runs)
     table = summarise(groups, paper_columns=not args.no_paper)
     (out / "report.md").write_text("# offzero report\n\n" + markdown(table))
-    figures(groups, out)
+    figures(groups, out, band=args.band, window=args.smooth)
     print(out)
     return 0
 

@@ -80,3 +80,14 @@ def test_minigrid_reach_and_mean_over_the_run(tmp_path):
     assert "at step never" in report.markdown([table["m0offv"]])
     assert all(r["paper"] is None for r in report.summarise(
         report.load([tmp_path / "m"]), paper_columns=False))
+
+
+def test_smoothing_and_mean_ci_known_answers():
+    np.testing.assert_allclose(report.smooth(np.array([0.0, 2.0, 4.0, 6.0]), 2), [0, 1, 3, 5])
+    np.testing.assert_array_equal(report.smooth(np.array([1.0, 5.0]), 1), [1, 5])
+    lo, hi = report.mean_ci(np.full((6, 3), 4.0))
+    np.testing.assert_array_equal(lo, 4.0)
+    np.testing.assert_array_equal(hi, 4.0)
+    vals = np.random.default_rng(0).normal(size=(8, 2))
+    lo, hi = report.mean_ci(vals)
+    assert (lo < vals.mean(0)).all() and (vals.mean(0) < hi).all()
