@@ -132,6 +132,8 @@ def summarise(groups: dict, paper_columns: bool = True) -> list[dict]:
         row["area"] = float(mean.mean())  # mean test return over the run: speed and level
         if game == "cartpole":
             row["solved"] = first_step_at(steps, mean, 195.0)
+            row["paper_solved"] = (PAPER_STEPS_UNTIL_SOLVED.get(variant, "not solved")
+                                   if paper_columns else None)
         if game.startswith("minigrid"):
             row["reach"] = first_step_at(steps, mean, MINIGRID_REACH)
         table.append(row)
@@ -149,8 +151,9 @@ def markdown(table: list[dict]) -> str:
         if "opponent" in r:
             extra = f"opponent reward {r['opponent']:.2f}"
         if "solved" in r:
-            extra = (f"steps until solved (195): {r['solved']} "
-                     f"(paper {PAPER_STEPS_UNTIL_SOLVED.get(r['variant'], 'not solved')})")
+            extra = f"steps until solved (195): {r['solved']}"
+            if r.get("paper_solved") is not None:
+                extra += f" (paper {r['paper_solved']})"
         if "reach" in r:
             extra = f"seed mean >= {MINIGRID_REACH} at step {r['reach'] or 'never'}"
         lines.append(
