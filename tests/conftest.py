@@ -9,3 +9,33 @@ import tempfile  # noqa: E402
 
 jax.config.update("jax_compilation_cache_dir", tempfile.mkdtemp(prefix="offzero-jax-cache-"))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+import errno  # noqa: E402
+import os  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture
+def fail_write():
+    """``fail_write(patcher, suffix, nth)``: through ``patcher`` (pytest's ``monkeypatch`` or one
+    of its contexts), the ``nth`` write by ``offzero.rundir`` to a file whose path ends with
+    ``suffix`` writes half its bytes and then fails with ENOSPC, as on a disk that fills up."""
+    from offzero import rundir
+
+    def install(patcher, suffix: str, nth: int) -> None:
+        real = rundir._write_all
+        seen = []
+
+        def write_all(fd, data):
+            if os.readlink(f"/proc/self/fd/{fd}").endswith(suffix):
+                seen.append(fd)
+                if len(seen) == nth:
+                    real(fd, data[: len(data) // 2])
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            real(fd, data)
+
+        patcher.setattr(rundir, "_write_all", write_all)
+
+    return install
