@@ -9,11 +9,19 @@ exactly the calls, and therefore the numbers, of an uninterrupted one.
 from __future__ import annotations
 
 import json
+import logging
+import shutil
+import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import jax
 import orbax.checkpoint as ocp
+
+from offzero.rundir import WriteError, reason, write_atomic
+
+UNFINISHED_MARK = ".orbax-checkpoint-tmp"  # in orbax's name for a step still being written
 
 
 class CheckpointError(RuntimeError):
@@ -35,10 +43,45 @@ class Checkpoints:
         """Saves ``state`` as of ``call`` completed host calls (a no-op if already saved)."""
         if self.latest() == call:
             return
-        self._manager.save(call, args=ocp.args.StandardSave(state), force=True)
-        self._manager.wait_until_finished()
+        self._save(call, state)
         if jax.process_index() == 0:  # every process writes its shards; one writes this note
-            (self.directory / "latest.json").write_text(json.dumps({"call": call}))
+            write_atomic(self.directory / "latest.json", json.dumps({"call": call}))
+
+    def _save(self, call: int, state: Any) -> None:
+        """Orbax's save; a failure (full disk, ...) is a ``WriteError`` naming the step, and the
+        run stops with that one line (:func:`_quiet_writers` stays on). The step's temporary
+        directory is left to :meth:`discard_unfinished`; older steps stay as they were."""
+        restore = _quiet_writers()
+        try:
+            self._manager.save(call, args=ocp.args.StandardSave(state), force=True)
+            self._manager.wait_until_finished()
+        except Exception as err:  # orbax and tensorstore raise many types for a failed write
+            raise WriteError(self.directory / str(call), reason(err)) from None
+        except BaseException:
+            restore()
+            raise
+        restore()
+
+    def unfinished(self) -> dict[int, Path]:
+        """Steps whose save did not finish (the process was killed or its write failed), with
+        their temporary directories (``<step>.orbax-checkpoint-tmp[-<time>]``)."""
+        if not self.directory.is_dir():
+            return {}
+        found = {}
+        for path in self.directory.iterdir():
+            step = path.name.split(".")[0]
+            if UNFINISHED_MARK in path.name and step.isdigit():
+                found[int(step)] = path
+        return dict(sorted(found.items()))
+
+    def discard_unfinished(self) -> list[int]:
+        """Removes the temporary directories of :meth:`unfinished` steps (process 0 only; they
+        hold no usable checkpoint) and returns those steps."""
+        found = self.unfinished()
+        if jax.process_index() == 0:
+            for path in found.values():
+                shutil.rmtree(path, ignore_errors=True)
+        return list(found)
 
     def latest(self) -> int | None:
         return self._manager.latest_step()
@@ -67,6 +110,33 @@ class Checkpoints:
 
     def close(self) -> None:
         self._manager.close()
+
+
+def _quiet_writers() -> Callable[[], None]:
+    """Quiets what orbax's writers report beside the error that a failed save raises: the absl
+    log of every failed write with its traceback, asyncio's log of the writes left unawaited,
+    and the "Event loop is closed" of tensorstore callbacks that finish after the save gave up
+    (Python's unraisable hook), some of them after the save has returned. Returns the function
+    that restores them."""
+    loggers = [logging.getLogger(name) for name in ("absl", "asyncio")]  # orbax logs via absl
+    levels = [logger.level for logger in loggers]
+    previous = sys.unraisablehook
+
+    def hook(unraisable):
+        if not (isinstance(unraisable.exc_value, RuntimeError)
+                and "Event loop is closed" in str(unraisable.exc_value)):
+            previous(unraisable)
+
+    for logger in loggers:
+        logger.setLevel(logging.CRITICAL)
+    sys.unraisablehook = hook
+
+    def restore() -> None:
+        for logger, level in zip(loggers, levels, strict=True):
+            logger.setLevel(level)
+        sys.unraisablehook = previous
+
+    return restore
 
 
 def _leaves_with_path(a: Any, b: Any):
