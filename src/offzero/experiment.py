@@ -1,8 +1,9 @@
 """The host loop: compiled chunks for all seeds at once, metrics written between chunks.
 
 Every seed is one entry of a ``vmap`` axis: ``seeds=10`` is one program, not ten. Between two
-jitted calls the host evaluates, appends rows to ``metrics.csv`` (flushed) and reports progress
-through a callback; nothing inside a call syncs with the host.
+jitted calls the host evaluates, appends rows to ``metrics.csv`` (whole rows, see
+:mod:`offzero.rundir`) and reports progress through a callback; nothing inside a call syncs with
+the host.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import dataclasses
 import json
 import math
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -25,10 +27,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from offzero.checkpoint import Checkpoints
+from offzero.checkpoint import CheckpointError, Checkpoints
 from offzero.config import RESNET_KEYS, Config, base_weights, resolve, updates_per_move, user_keys
 from offzero.distributed import is_primary, multi_process, put_global, to_host
 from offzero.overrides import config_to_dict
+from offzero.rundir import (
+    FINISHED,
+    NEW,
+    STARTED,
+    MetricsFile,
+    RunDirError,
+    checkpoint_steps,
+    read_rows,
+    run_state,
+    write_atomic,
+)
 from offzero.train import Trainer, TrainState, decay_mask, make_train
 
 SOLVED_THRESHOLDS = (195.0, 475.0)
@@ -148,106 +161,174 @@ def run_experiment(
     ``out_dir`` and reproduces the numbers of an uninterrupted run. ``variants`` puts several
     variants on the same vmapped axis as the seeds (one compiled program; ``cfg.offpolicy``
     should then be true if any of them uses the simulated targets). Returns the summary.
+    Every file is written whole or not at all (:mod:`offzero.rundir`); a write that fails stops
+    the run with a ``WriteError`` and leaves the files written before as they were.
     """
     start = time.perf_counter()
     trainer = make_train(cfg)
     runs = instances(cfg, variants)
-    keys, weights, decay = entry_arrays(runs)
     sharding = run_sharding(cfg, len(runs))
+    checkpoints = Checkpoints(out_dir)
+    try:
+        call, rows = _starting_point(cfg, out_dir, checkpoints, len(runs), resume)
+        keys, state, run = _start_up(trainer, entry_arrays(runs), sharding)
+        if resume:
+            state = _restore(checkpoints, state, sharding)
+        # No buffer donation: the state of the last completed call must survive a Ctrl-C mid-call.
+        loop = _Loop(cfg, trainer, runs, keys, sharding, run, checkpoints, progress, start,
+                     time.perf_counter() - start)
+        # Only process 0 writes files; the others run the same calls (see offzero.distributed).
+        metrics = MetricsFile(out_dir / "metrics.csv", rows) if is_primary() else None
+        try:
+            call, state = _host_loop(loop, state, call, rows, metrics)
+        finally:
+            if metrics is not None:
+                metrics.close()
+        checkpoints.save(call, state)
+    except BaseException:
+        with contextlib.suppress(Exception):  # after a failed save, closing may fail too
+            checkpoints.close()
+        raise
+    checkpoints.close()
+    summary = summarise(cfg, rows)
+    summary["wall_s"] = time.perf_counter() - start
+    summary["compile_s"] = loop.compile_s
+    if is_primary():
+        write_atomic(out_dir / "summary.json", json.dumps(summary, indent=2))
+    return summary
+
+
+def _start_up(trainer: Trainer, arrays: tuple, sharding) -> tuple[jax.Array, TrainState, Callable]:
+    """The entries' PRNG keys (placed as the state is), the initial state and the compiled
+    training call, from :func:`entry_arrays`' ``arrays``.
+
+    The training loop only needs the state's shapes, so it is traced from them and compiled on a
+    second thread (XLA releases the GIL) while this one builds the state. The initial state is
+    computed once, so its program skips LLVM's costly optimisations.
+    """
     if sharding is None:
         init = jax.jit(jax.vmap(trainer.init))
     else:  # every process builds only its own entries
-        keys, weights, decay = put_global((keys, weights, decay), sharding)
+        arrays = put_global(arrays, sharding)
         init = jax.jit(jax.vmap(trainer.init), out_shardings=sharding)
-    # Start-up: the training loop only needs the state's shapes, so it is traced from them and
-    # compiled on a second thread (XLA releases the GIL) while this one builds the state. The
-    # initial state is computed once, so its program skips LLVM's costly optimisations.
-    abstract = jax.eval_shape(init, keys, weights, decay)
+    abstract = jax.eval_shape(init, *arrays)
     if sharding is not None:
         abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding),
                                 abstract)
     lowered_run = per_entry(trainer.run, sharding).lower(abstract)
     with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="compile") as pool:
         compiling = pool.submit(lowered_run.compile)
-        state = init.lower(keys, weights, decay).compile(INIT_COMPILER_OPTIONS)(
-            keys, weights, decay)
+        state = init.lower(*arrays).compile(INIT_COMPILER_OPTIONS)(*arrays)
         run = compiling.result()
     release_memory()
-    checkpoints = Checkpoints(out_dir)
-    call, rows = 0, []
-    if resume:
-        _check_same_config(cfg, out_dir)
-        call, state = checkpoints.restore(state)
-        if sharding is not None:
-            state = put_global(state, sharding)
-        rows = [r for r in _read_rows(out_dir / "metrics.csv") if int(r["eval_index"]) < call]
-    elif is_primary():
-        (out_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2))
-    # No buffer donation: the state of the last completed call must survive a Ctrl-C mid-call.
-    # The evaluation programs are compiled while the first call trains (dispatch is
-    # asynchronous), so training starts as soon as its program exists. After each compilation
-    # the compilers' freed heap is returned.
-    compile_s = time.perf_counter() - start
-    evaluate = None
-    steps_per_call = trainer.moves_per_call * updates_per_move(cfg)
+    return arrays[0], state, run
+
+
+def _starting_point(cfg: Config, out_dir: Path, checkpoints: Checkpoints, entries: int,
+                    resume: bool) -> tuple[int, list[dict]]:
+    """``(call, rows)`` the host loop starts from, checked before anything is compiled: the
+    newest finished checkpoint and the metrics rows before it, or call 0 (then ``config.json``
+    is written). A checkpoint whose save did not finish is removed and named in one line."""
+    unfinished = checkpoints.discard_unfinished()
+    if not resume:
+        if checkpoints.latest() is not None:
+            raise RunError(f"{checkpoints.directory} holds checkpoints; resume the run or use "
+                           "another run directory")
+        if is_primary():
+            write_atomic(out_dir / "config.json", json.dumps(config_to_dict(cfg), indent=2))
+        _note_unfinished(checkpoints, unfinished, "the run starts from the beginning")
+        return 0, []
+    _check_same_config(cfg, out_dir)
+    call = checkpoints.latest()
+    if call is None:
+        raise CheckpointError(f"no checkpoint in {checkpoints.directory}")
+    _note_unfinished(checkpoints, unfinished, f"resuming from checkpoint {call}")
+    path = out_dir / "metrics.csv"
+    rows = [r for r in _read_rows(path) if int(r["eval_index"]) < call]
+    if len(rows) != call * entries:
+        raise RunError(f"{path} holds {len(rows)} rows before checkpoint {call}, not the "
+                       f"{call * entries} the run wrote; it was changed since (files left as "
+                       "they were)")
+    return call, rows
+
+
+def _restore(checkpoints: Checkpoints, like: TrainState, sharding) -> TrainState:
+    """The state of the newest checkpoint (the run's lock keeps it the one that
+    :func:`_starting_point` chose), placed as the run's state is."""
+    _, state = checkpoints.restore(like)
+    return state if sharding is None else put_global(state, sharding)
+
+
+def _note_unfinished(checkpoints: Checkpoints, steps: list[int], then: str) -> None:
+    if steps and is_primary():
+        names = ", ".join(str(s) for s in steps)
+        print(f"note: checkpoint {names} in {checkpoints.directory} was not finished (the run "
+              f"stopped while writing it) and was removed; {then}", file=sys.stderr, flush=True)
+
+
+class _Loop(NamedTuple):
+    """What the host loop needs besides the state, call number and rows that it advances."""
+
+    cfg: Config
+    trainer: Trainer
+    runs: list[Instance]
+    keys: jax.Array
+    sharding: jax.sharding.NamedSharding | None
+    run: Callable  # the compiled training call
+    checkpoints: Checkpoints
+    progress: Callable[[dict], None] | None
+    start: float  # perf_counter at the start of run_experiment
+    compile_s: float
+
+
+def _host_loop(loop: _Loop, state: TrainState, call: int, rows: list[dict],
+               metrics: MetricsFile | None) -> tuple[int, TrainState]:
+    """Runs calls until ``cfg.steps``: each call's rows go to ``rows`` and ``metrics``, a
+    checkpoint every ``checkpoint_every`` train steps and on Ctrl-C. Returns the last call and
+    state. The evaluation programs are compiled while the first call trains (dispatch is
+    asynchronous), so training starts as soon as its program exists."""
+    cfg, checkpoints = loop.cfg, loop.checkpoints
+    steps_per_call = loop.trainer.moves_per_call * updates_per_move(cfg)
     save_every = max(1, round(cfg.checkpoint_every / steps_per_call))
-    # Only process 0 writes files; the others run the same calls (see offzero.distributed).
-    with deferred_interrupt() as stop, (open(out_dir / "metrics.csv", "w", newline="")
-                                        if is_primary() else contextlib.nullcontext()) as fh:
-        if progress is not None and is_primary():  # training starts with the next call
-            progress(dict(compiled=True, compile_s=compile_s))
-        writer = None
-
-        def write(new_rows):
-            nonlocal writer
-            if fh is None:
-                return
-            if writer is None:
-                writer = csv.DictWriter(fh, fieldnames=list(new_rows[0]))
-                writer.writeheader()
-            writer.writerows(new_rows)
-            fh.flush()
-
-        if rows:
-            write(rows)
+    evaluate = None
+    with deferred_interrupt() as stop:
+        if loop.progress is not None and is_primary():  # training starts with the next call
+            loop.progress(dict(compiled=True, compile_s=loop.compile_s))
         try:
             while int(jnp.min(state.train_step)) < cfg.steps:
-                new_state, metrics = run(state)  # returns at once; the call runs meanwhile
+                new_state, call_metrics = loop.run(state)  # returns at once; the call runs meanwhile
                 if evaluate is None:
-                    eval_keys_of, evaluate, finite = _compile_evaluation(trainer, state, keys,
-                                                                         sharding)
-                results = evaluate(new_state, eval_keys_of(keys, call))
-                host = to_host(dict(metrics, **results, _ok=finite(new_state.params),
+                    eval_keys_of, evaluate, finite = _compile_evaluation(
+                        loop.trainer, state, loop.keys, loop.sharding)
+                results = evaluate(new_state, eval_keys_of(loop.keys, call))
+                host = to_host(dict(call_metrics, **results, _ok=finite(new_state.params),
                                     _train_step=new_state.train_step,
                                     _env_steps=new_state.env_steps))
-                _check_finite(runs, host, checkpoints)
-                new_rows = _rows(runs, host, call, time.perf_counter() - start)
-                write(new_rows)
+                _check_finite(loop.runs, host, checkpoints)
+                new_rows = _rows(loop.runs, host, call, time.perf_counter() - loop.start)
+                if metrics is not None:
+                    metrics.append(new_rows)
                 rows.extend(new_rows)
                 state, call = new_state, call + 1
                 if call % save_every == 0:
                     checkpoints.save(call, state)
-                if progress is not None and is_primary():
-                    progress(dict(
-                        train_step=int(np.min(host["_train_step"])),
-                        env_steps=int(np.sum(host["_env_steps"])),
-                        eval_return=float(np.mean([r["eval_return"] for r in new_rows])),
-                        wall_s=time.perf_counter() - start, compile_s=compile_s,
-                    ))
+                _report(loop, host, new_rows)
                 if stop.is_set():  # Ctrl-C during the call: stop here, state consistent
                     raise KeyboardInterrupt
         except KeyboardInterrupt:
             checkpoints.save(call, state)
-            checkpoints.close()
             raise
-    checkpoints.save(call, state)
-    checkpoints.close()
-    summary = summarise(cfg, rows)
-    summary["wall_s"] = time.perf_counter() - start
-    summary["compile_s"] = compile_s
-    if is_primary():
-        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    return summary
+    return call, state
+
+
+def _report(loop: _Loop, host: dict, new_rows: list[dict]) -> None:
+    if loop.progress is not None and is_primary():
+        loop.progress(dict(
+            train_step=int(np.min(host["_train_step"])),
+            env_steps=int(np.sum(host["_env_steps"])),
+            eval_return=float(np.mean([r["eval_return"] for r in new_rows])),
+            wall_s=time.perf_counter() - loop.start, compile_s=loop.compile_s,
+        ))
 
 
 def per_entry(fn: Callable, sharding: jax.sharding.NamedSharding | None, **jit_kwargs) -> Callable:
@@ -379,23 +460,60 @@ def _check_same_config(cfg: Config, out_dir: Path) -> None:
     path = out_dir / "config.json"
     if not path.exists():
         raise RunError(f"resume=true but {path} does not exist")
+    diff = _config_difference(cfg, out_dir)
+    if diff is not None:
+        k, now, saved = diff
+        raise RunError(f"resume=true but {k}={now!r} differs from the run's "
+                       f"{k}={saved!r} ({path})")
+
+
+def _config_difference(cfg: Config, out_dir: Path) -> tuple[str, object, object] | None:
+    """The first key (with today's and the run's value) where ``cfg`` differs from the config
+    ``out_dir`` was made with, or None."""
     saved = saved_config(out_dir)
     now = config_to_dict(cfg)
     diff = [k for k in sorted(set(saved) | set(now)) if saved.get(k) != now.get(k)]
-    if diff:
-        k = diff[0]
-        raise RunError(f"resume=true but {k}={now.get(k)!r} differs from the run's "
-                       f"{k}={saved.get(k)!r} ({path})")
+    return (diff[0], now.get(diff[0]), saved.get(diff[0])) if diff else None
+
+
+def plan_run(cfg: Config, out_dir: Path, resume: bool) -> str:
+    """What running ``cfg`` in ``out_dir`` does, from the directory's state
+    (:func:`offzero.rundir.run_state`): ``"start"`` (nothing of a run there, or a run of this
+    config stopped before its first checkpoint: started from the beginning), ``"resume"``
+    (``resume=True`` and a checkpoint) or ``"finished"`` (``resume=True`` and a finished run of
+    this config). Raises ``RunDirError`` (one line; nothing is written) in every other case."""
+    state = run_state(out_dir)
+    if state is None:
+        raise RunDirError(f"out={out_dir} already exists and holds no run (no config.json); "
+                          "choose another out= (nothing was written)")
+    if state == NEW:
+        return "start"
+    try:
+        diff = _config_difference(cfg, out_dir)
+    except (OSError, ValueError) as err:
+        raise RunDirError(f"out={out_dir}: its config.json cannot be read ({err}); choose "
+                          "another out= (nothing was written)") from None
+    if diff is not None:
+        k, now, saved = diff
+        raise RunDirError(f"out={out_dir} holds a run with {k}={saved!r}, not {k}={now!r}; give "
+                          "the run's value or choose another out= (nothing was written)")
+    if state == STARTED:
+        return "start"
+    if not resume:
+        if state == FINISHED:
+            what, hint = "a finished run", "choose another out="
+        else:
+            what = f"a run stopped at checkpoint {checkpoint_steps(out_dir)[-1]}"
+            hint = "add resume=true to continue it, or choose another out="
+        raise RunDirError(f"out={out_dir} already exists, with {what}; {hint} "
+                          "(nothing was written)")
+    return "finished" if state == FINISHED else "resume"
 
 
 def _read_rows(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
     ints = ("seed", "train_step", "env_steps", "eval_index")
     conv = lambda k, v: v if k == "variant" else int(v) if k in ints else float(v)
-    return [{k: conv(k, v) for k, v in r.items()} for r in rows]
+    return [{k: conv(k, v) for k, v in r.items()} for r in read_rows(path)]
 
 
 def _rows(runs: list[Instance], host: dict, call: int, wall: float) -> list[dict]:
