@@ -72,13 +72,6 @@ def main(argv: list[str]) -> int:
     if extras["resume"] and not extras["out"]:
         print("error: resume=true needs out=<run directory>", file=sys.stderr)
         return 2
-    if extras["resume"] and not (out / "config.json").exists():
-        print(f"error: resume=true but {out} holds no run (no config.json)", file=sys.stderr)
-        return 2
-    if out.exists() and not extras["resume"]:
-        print(f"error: out={out} already exists; choose another out= or add resume=true "
-              "(nothing was written)", file=sys.stderr)
-        return 2
     from offzero.distributed import barrier, configure_cpu_devices, initialize, is_primary
 
     try:
@@ -88,14 +81,25 @@ def main(argv: list[str]) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
 
-    # Every process checked above that out= is free (or resumable); then process 0 creates it.
-    barrier("run.py: out checked")
-    if is_primary():
-        out.mkdir(parents=True, exist_ok=True)
-    barrier("run.py: out created")
-
     from offzero.checkpoint import CheckpointError
     from offzero.experiment import RunError, eta_seconds, run_experiment
+    from offzero.rundir import WriteError, checkpoint_steps
+
+    # Every process checks out= (writing nothing); then process 0 takes its lock (creating it)
+    # and checks again, now that no other process can change it.
+    claim = _claim(cfg, out, extras["resume"], check_only=True)
+    barrier("run.py: out checked")
+    if is_primary() and not isinstance(claim, int):
+        claim = _claim(cfg, out, extras["resume"], check_only=False)
+    barrier("run.py: out created")
+    if isinstance(claim, int):
+        return claim
+    plan, lock = claim
+    if plan == "finished":
+        print(f"{out} holds a finished run; nothing left to do", file=sys.stderr)
+        if is_primary():
+            _print_summary(json.loads((out / "summary.json").read_text()), cfg, out)
+        return 0
 
     use_bar = sys.stderr.isatty() and is_primary()
     bar = None
@@ -125,35 +129,70 @@ def main(argv: list[str]) -> int:
                   flush=True)
 
     try:
-        summary = run_experiment(cfg, out, progress, resume=extras["resume"])
+        summary = run_experiment(cfg, out, progress, resume=plan == "resume")
     except KeyboardInterrupt:
         if bar is not None:
             bar.close()
-        saved = (out / "checkpoints" / "latest.json").exists()
-        if saved:
+        if checkpoint_steps(out):
             again = [a for a in argv if not a.startswith(("out=", "resume="))]
             print(f"interrupted: checkpoint saved in {out / 'checkpoints'}; continue with "
                   f"python experiments/run.py {' '.join(again)} out={out} resume=true",
                   file=sys.stderr)
         else:  # stopped while compiling: no checkpoint yet
-            print(f"interrupted before the first checkpoint; nothing to resume in {out}",
-                  file=sys.stderr)
+            print(f"interrupted before the first checkpoint; the same command starts the run "
+                  f"again in {out}", file=sys.stderr)
         return 130
     except CheckpointError as err:
         print(f"error: {err} (files left as they were)", file=sys.stderr)
         return 2
+    except WriteError as err:
+        print(f"error: {err}; the files written before it are intact, and the same command "
+              "with resume=true continues the run once the write can succeed", file=sys.stderr)
+        return 1
     except RunError as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
+    finally:
+        if lock is not None:
+            lock.release()
     if bar is not None:
         bar.close()
-    if not is_primary():
-        return 0
+    if is_primary():
+        _print_summary(summary, cfg, out)
+    return 0
+
+
+def _claim(cfg, out: Path, resume: bool, check_only: bool):
+    """``(plan, lock)`` for running ``cfg`` in ``out`` (``offzero.experiment.plan_run``; the
+    lock is None when ``check_only``, which writes nothing), or an exit status after a one-line
+    error. Says in one line when the run is started again or started by resume=true."""
+    from offzero.experiment import plan_run
+    from offzero.rundir import NEW, STARTED, RunDirError, RunLock, check_not_in_use, run_state
+
+    lock = None
+    try:
+        check_not_in_use(out)
+        if not check_only:
+            lock = RunLock(out)
+        state, plan = run_state(out), plan_run(cfg, out, resume)
+    except RunDirError as err:
+        if lock is not None:
+            lock.release()
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if not check_only and state == STARTED:
+        print(f"{out} holds a run stopped before its first checkpoint; starting it again from "
+              "the beginning", file=sys.stderr)
+    elif not check_only and state == NEW and resume:
+        print(f"{out} holds no run yet; starting it", file=sys.stderr)
+    return plan, lock
+
+
+def _print_summary(summary: dict, cfg, out: Path) -> None:
     fr = summary["final_return"]
     print(f"final eval return: {fr['mean']:.2f} +- {fr['std']:.2f} over {cfg.seeds} seed(s); "
           f"wall {summary['wall_s']:.0f}s (compile {summary['compile_s']:.0f}s)")
     print(out)
-    return 0
 
 
 if __name__ == "__main__":

@@ -4,8 +4,10 @@
         variants=muzero,m0off,m0gb,m0offv,m0all,decay seeds=6 [any Config key=value]
 
 One program per (env, n): every variant and seed of that cell is one entry of the vmapped axis.
-A cell whose ``summary.json`` exists is skipped; one with a checkpoint but no summary is resumed.
-Every other ``key=value`` is a Config override applied to every cell (e.g. ``steps=2000``).
+A cell whose ``summary.json`` exists is skipped; one with a checkpoint but no summary is resumed;
+any other is started from the beginning. So the same command, run again, continues a sweep that
+was stopped at any moment. One sweep at a time uses ``out=`` (a lock, ``run.lock``). Every other
+``key=value`` is a Config override applied to every cell (e.g. ``steps=2000``).
 """
 
 from __future__ import annotations
@@ -82,37 +84,99 @@ def main(argv: list[str]) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    from offzero.experiment import run_experiment
+    from offzero.checkpoint import CheckpointError
+    from offzero.experiment import RunError
+    from offzero.rundir import RunDirError, RunLock, WriteError
 
     root = Path(sweep["out"])
-    for index, (cfg, variants) in enumerate(cells):
-        cell = root / f"{cfg.env}-{cfg.n if cfg.env == 'minigrid' else 0}"
-        done = (cell / "summary.json").exists()
-        resume = (cell / "checkpoints").exists() and (cell / "config.json").exists()
-        barrier(f"sweep: cell {index} inspected")  # every process decides before any writes
-        if done:
-            print(f"[sweep] {cell}: finished, skipped", flush=True)
-            continue
+    lock = None
+    try:
+        # every cell checked before any work, writing nothing; then the sweep's lock on root
+        _check_cells(root, cells)
+        barrier("sweep: cells checked")
         if is_primary():
-            cell.mkdir(parents=True, exist_ok=True)
-        barrier(f"sweep: cell {index} created")
-        start = time.perf_counter()
-
-        def progress(p, cell=cell, cfg=cfg):
-            if p.get("compiled"):
-                print(f"[sweep] {cell.name} compiled in {p['compile_s']:.1f}s", flush=True)
-                return
-            print(f"[sweep] {cell.name} train_step={p['train_step']}/{cfg.steps} "
-                  f"eval_return={p['eval_return']:.2f} wall={p['wall_s']:.0f}s", flush=True)
-
-        summary = run_experiment(cfg, cell, progress, resume=resume, variants=variants)
-        if not is_primary():
-            continue
-        finals = {v: f"{s['final_return']['mean']:.2f}±{s['final_return']['std']:.2f}"
-                  for v, s in summary["variants"].items()}
-        print(f"[sweep] {cell}: {finals} ({time.perf_counter() - start:.0f}s)", flush=True)
+            lock = RunLock(root)
+        _run_cells(root, cells)
+    except RunDirError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"interrupted; the same command continues the sweep in {root}", file=sys.stderr)
+        return 130
+    except CheckpointError as err:
+        print(f"error: {err} (files left as they were)", file=sys.stderr)
+        return 2
+    except WriteError as err:
+        print(f"error: {err}; the files written before it are intact, and the same command "
+              "continues the sweep once the write can succeed", file=sys.stderr)
+        return 1
+    except RunError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    finally:
+        if lock is not None:
+            lock.release()
     print(root)
     return 0
+
+
+def _cell_dir(root: Path, cfg) -> Path:
+    return root / f"{cfg.env}-{cfg.n if cfg.env == 'minigrid' else 0}"
+
+
+def _check_cells(root: Path, cells: list) -> None:
+    """``RunDirError`` if the sweep or one of its unfinished cells is in use, or a cell holds
+    something the sweep's command would not continue. Writes nothing."""
+    from offzero.experiment import plan_run
+    from offzero.rundir import FINISHED, check_not_in_use, run_state
+
+    check_not_in_use(root)
+    for cfg, _ in cells:
+        cell = _cell_dir(root, cfg)
+        if run_state(cell) != FINISHED:
+            check_not_in_use(cell)
+            plan_run(cfg, cell, resume=True)
+
+
+def _run_cells(root: Path, cells: list) -> None:
+    """Runs every cell in turn: a finished one (``summary.json``) is skipped, one with a
+    checkpoint resumed, any other started from the beginning; each under its own lock."""
+    from offzero.distributed import barrier, is_primary
+    from offzero.experiment import plan_run, run_experiment
+    from offzero.rundir import FINISHED, STARTED, RunLock, run_state
+
+    for index, (cfg, variants) in enumerate(cells):
+        cell = _cell_dir(root, cfg)
+        state = run_state(cell)
+        barrier(f"sweep: cell {index} inspected")  # every process decides before any writes
+        if state == FINISHED:
+            print(f"[sweep] {cell}: finished, skipped", flush=True)
+            continue
+        lock = RunLock(cell) if is_primary() else None
+        barrier(f"sweep: cell {index} created")
+        try:
+            plan = plan_run(cfg, cell, resume=True)
+            if state == STARTED and is_primary():
+                print(f"[sweep] {cell}: stopped before its first checkpoint; starting it again",
+                      flush=True)
+            start = time.perf_counter()
+
+            def progress(p, cell=cell, cfg=cfg):
+                if p.get("compiled"):
+                    print(f"[sweep] {cell.name} compiled in {p['compile_s']:.1f}s", flush=True)
+                    return
+                print(f"[sweep] {cell.name} train_step={p['train_step']}/{cfg.steps} "
+                      f"eval_return={p['eval_return']:.2f} wall={p['wall_s']:.0f}s", flush=True)
+
+            summary = run_experiment(cfg, cell, progress, resume=plan == "resume",
+                                     variants=variants)
+        finally:
+            if lock is not None:
+                lock.release()
+        if is_primary():
+            finals = {v: f"{s['final_return']['mean']:.2f}±{s['final_return']['std']:.2f}"
+                      for v, s in summary["variants"].items()}
+            print(f"[sweep] {cell}: {finals} ({time.perf_counter() - start:.0f}s)", flush=True)
 
 
 if __name__ == "__main__":
