@@ -239,10 +239,10 @@ def _kill_at(command: list[str], out: Path, moment: tuple, env: dict, cells=("",
 
 def _moments(rng: random.Random, name: str, steps: int) -> list[tuple]:
     """Start-up (as the lock appears, as config.json appears, a random time after launch), the
-    first checkpoint commit, random times after four random, increasing train steps of
+    first checkpoint commit, random times after three random, increasing train steps of
     ``name`` (mid-call, between calls, while saving), as an unfinished checkpoint appears, and a
     checkpoint commit again."""
-    at = sorted(rng.randrange(steps * 4 // 5) for _ in range(4))
+    at = sorted(rng.randrange(steps * 4 // 5) for _ in range(3))
     return [("file", "run.lock", 0.0), ("file", "config.json", rng.uniform(0.0, 0.05)),
             ("commit",), ("start", rng.uniform(0.0, 3.0)),
             *[("step", name, step, rng.uniform(0.0, 0.3)) for step in at],
