@@ -16,9 +16,11 @@ from pathlib import Path
 RUNNER_KEYS = {"out": "", "print_config": False, "resume": False,
                "coordinator": "", "num_processes": 1, "process_id": 0}
 RUNNER_HELP = {
-    "out": "run directory (default runs/<env>-<n>-<variant>-<timestamp>); never overwritten",
+    "out": "run directory (default runs/<env>-<n>-<variant>-<timestamp>); another run's is "
+           "never overwritten",
     "print_config": "print the resolved config as JSON and exit",
-    "resume": "continue the run in out= from its newest checkpoint (same config)",
+    "resume": "continue the run in out= from its newest checkpoint (same config; one with "
+              "none is started again)",
     "coordinator": "host:port of process 0 for a run over several processes/hosts (README)",
     "num_processes": "processes in that run (each runs this command with its process_id)",
     "process_id": "this process's index, 0..num_processes-1 (0 writes the files)",
