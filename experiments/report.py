@@ -3,7 +3,8 @@
 Reads ``metrics.csv`` and ``config.json`` of each run directory (a ``run.py`` run or a
 ``sweep.py`` cell), groups by (game, grid size, variant) and writes into ``DIR`` (default
 ``<first RUN_DIR>/report``): ``report.md`` (final return mean ± std over seeds beside the paper's
-Table 1 and the difference, IQM with a bootstrap 95% CI over seeds, Cartpole steps until solved)
+Table 1 and the difference, IQM with a bootstrap 95% CI over seeds, the mean test return over the
+whole run, Cartpole steps until solved, the step where MiniGrid's seed mean first reaches 9.5)
 and one figure per game/grid size (``curves-<game>.png`` and ``.svg``: the mean over seeds with a
 min-max band per variant, as the paper's figures).
 """
@@ -21,7 +22,7 @@ import numpy as np
 
 from offzero.config import Config
 
-# Paper Table 1 (SPEC §6.8): final reward mean ± spread; TicTacToe: (muzero, opponent) reward.
+# The paper's Table 1: final reward mean ± spread; TicTacToe: (muzero, opponent) reward.
 PAPER = {
     "cartpole": {"muzero": (306, 136), "m0off": (123, 74), "m0gb": (178, 92),
                  "m0offv": (250, 131), "m0all": (223, 93), "decay": (253, 121),
@@ -105,7 +106,16 @@ def curves(seed_rows: dict, key: str = "eval_return"):
     return steps.mean(0), vals.mean(0), vals.min(0), vals.max(0)
 
 
-def summarise(groups: dict) -> list[dict]:
+MINIGRID_REACH = 9.5  # MiniGrid's final returns saturate at 10: how soon a variant gets there
+
+
+def first_step_at(steps: np.ndarray, mean: np.ndarray, threshold: float) -> int | None:
+    """The mean train step of the first evaluation whose seed-mean return is >= ``threshold``."""
+    hit = np.nonzero(mean >= threshold)[0]
+    return int(steps[hit[0]]) if len(hit) else None
+
+
+def summarise(groups: dict, paper_columns: bool = True) -> list[dict]:
     table = []
     for (game, variant, setting), seed_rows in sorted(groups.items()):
         finals = np.array([rows[-1]["eval_return"] for rows in seed_rows.values()])
@@ -113,22 +123,25 @@ def summarise(groups: dict) -> list[dict]:
         row = dict(game=game, variant=variant, setting=setting, seeds=len(finals),
                    mean=float(finals.mean()),
                    std=float(finals.std()), iqm=iqm(finals), ci=(lo, hi))
-        paper = PAPER.get(game, {}).get(variant)
+        paper = PAPER.get(game, {}).get(variant) if paper_columns else None
         row["paper"] = paper
         row["diff"] = None if paper is None else row["mean"] - paper[0]
         if game == "tictactoe":
             row["opponent"] = float(np.mean([r[-1]["opponent_reward"] for r in seed_rows.values()]))
+        steps, mean, _, _ = curves(seed_rows)
+        row["area"] = float(mean.mean())  # mean test return over the run: speed and level
         if game == "cartpole":
-            steps, mean, _, _ = curves(seed_rows)
-            hit = np.nonzero(mean >= 195.0)[0]
-            row["solved"] = int(steps[hit[0]]) if len(hit) else None
+            row["solved"] = first_step_at(steps, mean, 195.0)
+        if game.startswith("minigrid"):
+            row["reach"] = first_step_at(steps, mean, MINIGRID_REACH)
         table.append(row)
     return table
 
 
 def markdown(table: list[dict]) -> str:
-    lines = ["| game | variant | seeds | final mean ± std | IQM [95% CI] | paper | ours − paper | extra |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| game | variant | seeds | final mean ± std | IQM [95% CI] | paper | ours − paper | "
+             "mean over the run | extra |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in table:
         paper = "—" if r["paper"] is None else f"{r['paper'][0]} ± {r['paper'][1]}"
         diff = "—" if r["diff"] is None else f"{r['diff']:+.2f}"
@@ -138,14 +151,39 @@ def markdown(table: list[dict]) -> str:
         if "solved" in r:
             extra = (f"steps until solved (195): {r['solved']} "
                      f"(paper {PAPER_STEPS_UNTIL_SOLVED.get(r['variant'], 'not solved')})")
+        if "reach" in r:
+            extra = f"seed mean >= {MINIGRID_REACH} at step {r['reach'] or 'never'}"
         lines.append(
             f"| {r['game']} | {label(r['variant'], r['setting'])} | {r['seeds']} | "
             f"{r['mean']:.2f} ± {r['std']:.2f} | "
-            f"{r['iqm']:.2f} [{r['ci'][0]:.2f}, {r['ci'][1]:.2f}] | {paper} | {diff} | {extra} |")
+            f"{r['iqm']:.2f} [{r['ci'][0]:.2f}, {r['ci'][1]:.2f}] | {paper} | {diff} | "
+            f"{r['area']:.2f} | {extra} |")
     return "\n".join(lines) + "\n"
 
 
-def figures(groups: dict, out: Path) -> list[Path]:
+def smooth(x: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving average over ``window`` evaluation points (1: unchanged)."""
+    x = np.asarray(x, float)
+    if window <= 1:
+        return x
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    i = np.arange(1, len(x) + 1)
+    lo = np.maximum(i - window, 0)
+    return (c[i] - c[lo]) / (i - lo)
+
+
+def mean_ci(vals: np.ndarray, reps: int = 1000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Percentile-bootstrap 95% CI of the mean over seeds at each evaluation (``vals [S, T]``)."""
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, vals.shape[0], (reps, vals.shape[0]))
+    means = vals[idx].mean(axis=1)  # [reps, T]
+    return np.percentile(means, 2.5, axis=0), np.percentile(means, 97.5, axis=0)
+
+
+def figures(groups: dict, out: Path, band: str = "minmax", window: int = 1) -> list[Path]:
+    """One figure per game; one panel per setting (e.g. ``search=gumbel``) when runs differ in
+    one. ``band``: "minmax" over seeds (the paper's figures) or "ci" (95% bootstrap CI of the
+    mean); ``window``: moving average over evaluation points."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -153,17 +191,26 @@ def figures(groups: dict, out: Path) -> list[Path]:
 
     written = []
     for game in sorted({g for g, _, _ in groups}):
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for (g, variant, setting), seed_rows in sorted(groups.items()):
-            if g != game:
-                continue
-            steps, mean, lo, hi = curves(seed_rows)
-            ax.plot(steps, mean, label=label(variant, setting))
-            ax.fill_between(steps, lo, hi, alpha=0.2)
-        ax.set_xlabel("training step")
-        ax.set_ylabel("test return (mean, min-max band over seeds)")
-        ax.set_title(game)
-        ax.legend(fontsize=8)
+        settings = sorted({st for g, _, st in groups if g == game})
+        fig, axes = plt.subplots(1, len(settings), figsize=(5 * len(settings) + 1, 4),
+                                 sharey=True, squeeze=False)
+        for ax, setting in zip(axes[0], settings, strict=True):
+            for (g, variant, st), seed_rows in sorted(groups.items()):
+                if g != game or st != setting:
+                    continue
+                n = min(len(v) for v in seed_rows.values())
+                vals = np.array([[rows[i]["eval_return"] for i in range(n)]
+                                 for rows in seed_rows.values()])
+                steps = np.array([[rows[i]["train_step"] for i in range(n)]
+                                  for rows in seed_rows.values()]).mean(0)
+                lo, hi = mean_ci(vals) if band == "ci" else (vals.min(0), vals.max(0))
+                ax.plot(steps, smooth(vals.mean(0), window), label=variant)
+                ax.fill_between(steps, smooth(lo, window), smooth(hi, window), alpha=0.2)
+            ax.set_xlabel("training step")
+            ax.set_title(f"{game} {setting}".strip())
+            ax.legend(fontsize=8)
+        what = "95% bootstrap CI of the mean" if band == "ci" else "min-max band over seeds"
+        axes[0][0].set_ylabel(f"test return (mean, {what})")
         fig.tight_layout()
         for ext in ("png", "svg"):
             path = out / f"curves-{game}.{ext}"
@@ -177,6 +224,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--band", choices=("minmax", "ci"), default="minmax",
+                        help="curves' band: min-max over seeds (the paper's) or 95%% CI of the mean")
+    parser.add_argument("--smooth", type=int, default=1,
+                        help="moving average over this many evaluation points")
+    parser.add_argument("--no-paper", action="store_true",
+                        help="leave out the paper's Table 1 columns (runs not at its settings)")
     args = parser.parse_args(argv)
     missing = [d for d in args.runs if not (d / "metrics.csv").exists()]
     if missing:
@@ -184,9 +237,9 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or args.runs[0] / "report"
     out.mkdir(parents=True, exist_ok=True)
     groups = load(args.runs)
-    table = summarise(groups)
+    table = summarise(groups, paper_columns=not args.no_paper)
     (out / "report.md").write_text("# offzero report\n\n" + markdown(table))
-    figures(groups, out)
+    figures(groups, out, band=args.band, window=args.smooth)
     print(out)
     return 0
 

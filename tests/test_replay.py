@@ -1,4 +1,5 @@
-"""Tests of the replay buffer (offzero.replay, SPEC §3.1-3.2, §9): storage, PER sampling, priorities."""
+"""Tests of the replay buffer (offzero.replay, muzero-general's two-level PER): storage, sampling,
+priorities."""
 
 from __future__ import annotations
 
@@ -40,7 +41,7 @@ def rows(e, value, dtype=jnp.float32):
 
 
 def test_allocate_write_finish_with_inactive_rows():
-    buf = replay.init(4, 6, (2,), 3, extras_spec={"greedy": ((2,), jnp.int32)})
+    buf = replay.init(4, 6, (2,), 3, extras_like={"greedy": jnp.zeros((2,), jnp.int32)})
     buf, slots = _allocate(buf, jnp.array([True, False, True]))
     np.testing.assert_array_equal(slots, [0, -1, 1])
     assert int(buf.write_ptr) == 2
@@ -167,7 +168,7 @@ def test_is_weights_exact():
 
 def test_inverse_cdf_never_draws_a_zero_weight_index_when_the_cdf_rounds():
     # XLA's CPU cumsum can step up by an ulp across zero weights, and u can round up to the
-    # total: hand-built CDFs with both, as in the NaN of BUILD_NOTES session 8.
+    # total: hand-built CDFs with both, as in BUILD_NOTES.md, "The NaN from the replay sampler".
     weights = jnp.array([[1.0, 0.0, 0.0, 2.0, 0.0, 0.0]] * 4)
     d = 1e-6
     cdf = jnp.array([[1.0, 1 + d, 1 + 2 * d, 3.0, 3 + d, 3 + d]] * 4)
@@ -262,7 +263,7 @@ def test_sample_vmaps_over_buffers_and_compiles_once():
 
 
 def test_gather_helpers():
-    buf = replay.init(2, 3, (2,), 2, extras_spec={"mask": ((4,), bool)})
+    buf = replay.init(2, 3, (2,), 2, extras_like={"mask": jnp.zeros((4,), bool)})
     mask = np.ones((2, 3, 4), bool)
     mask[1, 2] = False
     buf = buf.replace(obs=jnp.asarray(np.arange(16.0).reshape(2, 4, 2)), extras={"mask": jnp.asarray(mask)})

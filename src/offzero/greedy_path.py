@@ -18,6 +18,7 @@ k+1 (the player to move at s^k).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -28,12 +29,14 @@ import mctx
 
 __all__ = [
     "PAD_ACTION", "ExtendInfo", "GreedyPath", "extend_greedy_path", "greedy_path",
-    "greedy_value_targets",
+    "greedy_value_targets", "no_noise_muzero_policy",
 ]
 
 PAD_ACTION = 0  # actions past the path's end: a valid index, so it is safe to embed or step.
 RootFn = Callable[[Any, chex.PRNGKey, Any], mctx.RootFnOutput]
-QTransform = Callable[[mctx.Tree, chex.Array], chex.Array]
+# An mctx policy function: (params, rng_key, root, recurrent_fn, num_simulations=...,
+# invalid_actions=..., **kwargs) -> mctx.PolicyOutput, e.g. mctx.muzero_policy.
+PolicyFn = Callable[..., mctx.PolicyOutput]
 
 
 @chex.dataclass(frozen=True)
@@ -89,14 +92,17 @@ def _masked(x: chex.Array, mask: chex.Array) -> chex.Array:
     return jnp.where(mask, x, jnp.zeros_like(x))
 
 
-def _greedy_path_one(tree: mctx.Tree, max_len: int) -> GreedyPath:
-    """`greedy_path` for one unbatched tree (fields without the B axis)."""
+def _greedy_path_one(tree: mctx.Tree, max_len: int, root_action: chex.Array) -> GreedyPath:
+    """`greedy_path` for one unbatched tree (fields without the B axis); ``root_action < 0``:
+    the most visited root child."""
     num_actions = tree.children_visits.shape[-1]
 
     def step(carry, _):
         node, alive = carry
         child_visits = tree.children_visits[node]  # [A]
         action = jnp.argmax(child_visits).astype(jnp.int32)  # the first maximum wins ties
+        at_root = (node == mctx.Tree.ROOT_INDEX) & (root_action >= 0)
+        action = jnp.where(at_root, root_action, action).astype(jnp.int32)
         child = tree.children_index[node, action]
         moves = alive & (child_visits[action] > 0) & (child != mctx.Tree.UNVISITED)
         next_node = jnp.where(moves, child, node)
@@ -132,8 +138,9 @@ def _greedy_path_one(tree: mctx.Tree, max_len: int) -> GreedyPath:
     )
 
 
-def greedy_path(tree: mctx.Tree, max_len: int) -> GreedyPath:
-    """The greedy path of each tree in a batch (SPEC §6.1).
+def greedy_path(tree: mctx.Tree, max_len: int,
+                root_action: chex.Array | None = None) -> GreedyPath:
+    """The greedy path of each tree in a batch (the paper, section 3.1).
 
     From the root, repeatedly move to the child with the most visits (ties: lowest action
     index), stopping at a node with no visited child or after ``max_len`` actions. So the leaf
@@ -142,11 +149,19 @@ def greedy_path(tree: mctx.Tree, max_len: int) -> GreedyPath:
     Args:
       tree: a batched `mctx.Tree`, e.g. ``mctx.muzero_policy(...).search_tree``.
       max_len: L, the most actions a path may hold; it sets every output shape.
+      root_action: optional ``[B]`` first action of each path, to break ties among the most
+        visited root children another way. ``mctx.gumbel_muzero_policy``'s ``action`` is always
+        one of them (sequential halving's winner among the most visited, ties broken by
+        gumbel + logits + Q), while with few simulations its root visits tie often (2
+        simulations over 2 actions: always [1, 1]). None: the first most visited child.
 
     Returns:
       A `GreedyPath` with ``[B, L]`` edge and ``[B, L+1]`` node arrays (see its docstring).
     """
-    return jax.vmap(_greedy_path_one, in_axes=(0, None))(tree, max_len)
+    batch = tree.node_visits.shape[0]
+    if root_action is None:
+        root_action = jnp.full((batch,), -1, jnp.int32)
+    return jax.vmap(_greedy_path_one, in_axes=(0, None, 0))(tree, max_len, root_action)
 
 
 def _splice_one(old: GreedyPath, new: GreedyPath, need: chex.Array,
@@ -184,6 +199,12 @@ def _splice_one(old: GreedyPath, new: GreedyPath, need: chex.Array,
     )
 
 
+def no_noise_muzero_policy(*args: Any, **kwargs: Any) -> mctx.PolicyOutput:
+    """``mctx.muzero_policy`` without root noise unless asked for (``dirichlet_fraction=0``): the
+    default search of `extend_greedy_path`, since a leaf is no place to explore."""
+    return mctx.muzero_policy(*args, **{"dirichlet_fraction": 0.0, **kwargs})
+
+
 def extend_greedy_path(
     path: GreedyPath,
     *,
@@ -193,52 +214,49 @@ def extend_greedy_path(
     recurrent_fn: mctx.RecurrentFn,
     min_len: int,
     num_simulations: int,
+    policy_fn: PolicyFn = no_noise_muzero_policy,
+    follow_policy_action: bool = False,
     max_rounds: int | chex.Array | None = None,
-    max_depth: int | None = None,
-    dirichlet_fraction: chex.Numeric = 0.0,
-    dirichlet_alpha: chex.Numeric = 0.3,
-    qtransform: QTransform = mctx.qtransform_by_parent_and_siblings,
     invalid_actions: chex.Array | Callable[[Any], chex.Array] | None = None,
-    **search_kwargs: Any,
+    **policy_kwargs: Any,
 ) -> tuple[GreedyPath, ExtendInfo]:
-    """Searches again from the leaf of every path shorter than K = ``min_len`` (SPEC §6.2).
+    """Searches again from the leaf of every path shorter than K = ``min_len`` (the paper's
+    "more simulations on the leaf node", section 3.1).
 
-    Each round runs one ``mctx.muzero_policy`` search of ``num_simulations`` over the whole
-    batch, rooted at each path's leaf embedding, takes the new tree's greedy path and splices it
-    onto the rows that are still shorter than K (other rows are left untouched), truncating at
-    L. A round adds >= 1 action, so K rounds suffice; the loop (a ``lax.while_loop``) stops as
-    soon as no row is short, or after ``max_rounds`` (default K). Cost: up to ``max_rounds``
-    full batched searches, plus one `greedy_path` each; under ``vmap`` every instance waits for
-    the slowest.
+    Each round (a ``lax.while_loop``) runs one search of ``num_simulations`` over the whole
+    batch from each path's leaf embedding and splices the new tree's greedy path onto the rows
+    still shorter than K, truncating at L; it stops when no row is short, or after
+    ``max_rounds`` (default K: a round adds >= 1 action). ``policy_fn`` is any mctx policy
+    function, called as ``policy_fn(params, rng_key, root, recurrent_fn, num_simulations=...,
+    invalid_actions=..., **policy_kwargs)``: ``mctx.muzero_policy`` (the default, without root
+    noise), ``mctx.gumbel_muzero_policy``, or a ``functools.partial`` of either.
 
-    Splice convention: the old leaf s^N is the new search's root and is not duplicated. Its
-    statistics (value, raw value, visits, policy, embedding) are replaced by the new root's:
-    mctx initialises a root with its network value as one visit, so the new root value is
-    (v_net + sum of S backed-up returns) / (S + 1) -- exactly the old leaf's single visit plus S
-    more, as muzero-general's ``override_root_with=leaf`` gives. The old policy there was
-    uniform (no visited child). The leaf keeps its ``node_indices`` entry; appended nodes get
-    ``mctx.Tree.UNVISITED`` (their tree is discarded) and ``segments`` = the round (1, 2, ...)
-    whose search supplied a node's statistics, including the replaced leaf's.
+    Splice convention: the old leaf s^N is the new search's root and is not duplicated; its
+    statistics are replaced by the new root's (mctx counts the root's network value as its
+    first visit, so this is the old leaf's visit plus S more, as muzero-general's
+    ``override_root_with=leaf``). It keeps its ``node_indices`` entry; appended nodes get
+    ``mctx.Tree.UNVISITED`` and ``segments`` = the round (1, 2, ...) that supplied a node.
 
     Randomness: round r (from 0) uses ``root_key, search_key = jax.random.split(
-    jax.random.fold_in(rng_key, r))`` for ``root_fn`` and ``mctx.muzero_policy``.
+    jax.random.fold_in(rng_key, r))`` for ``root_fn`` and ``policy_fn``.
 
     Args:
       path: ``[B, ...]`` greedy paths, e.g. from `greedy_path`; L is taken from it.
-      params: forwarded to ``root_fn`` and ``recurrent_fn``.
-      rng_key: PRNG key.
-      root_fn: ``root_fn(params, rng_key, embedding [B, ...]) -> mctx.RootFnOutput``, the
-        prediction network at a (latent) embedding: prior logits ``[B, A]``, value ``[B]``, and
-        the embedding to search from (usually the same one).
+      params, rng_key: forwarded to ``root_fn``, ``recurrent_fn`` and ``policy_fn``.
+      root_fn: ``root_fn(params, rng_key, embedding [B, ...]) -> mctx.RootFnOutput``: the
+        prediction network at a leaf embedding.
       recurrent_fn: the search's ``mctx.RecurrentFn``.
       min_len: K, the minimum number of actions wanted (static, <= L).
       num_simulations: simulations per extra search (static).
+      policy_fn: the mctx policy function that searches from each leaf (see above).
+      follow_policy_action: start each new segment with the search's ``action`` (right for
+        ``gumbel_muzero_policy``, whose action is a most visited child; ``muzero_policy``
+        samples its action) instead of the first most visited child.
       max_rounds: most extra searches (an int or int array; may be traced); defaults to K.
-      max_depth, qtransform, dirichlet_fraction, dirichlet_alpha: as in ``mctx.muzero_policy``;
-        no root noise by default (SPEC §7.11).
       invalid_actions: ``[B, A]`` mask (1 = invalid) for every new root, or a function of the
         leaf embedding returning one; None: all actions valid, as at interior nodes.
-      **search_kwargs: passed to ``mctx.muzero_policy`` (pb_c_init, pb_c_base, loop_fn, ...).
+      **policy_kwargs: passed to ``policy_fn`` (``qtransform``, ``pb_c_init``, ``max_depth``,
+        ``gumbel_scale``, ...).
 
     Returns:
       ``(path, info)``: the extended `GreedyPath` (same shapes) and an `ExtendInfo`.
@@ -247,28 +265,18 @@ def extend_greedy_path(
     if not 0 <= min_len <= max_len:
         raise ValueError(f"min_len={min_len} must be in [0, max_len={max_len}].")
     max_rounds = min_len if max_rounds is None else max_rounds
-    batch_range = jnp.arange(path.lengths.shape[0])
+    search = functools.partial(
+        policy_fn, num_simulations=num_simulations, **policy_kwargs)
+    round_fn = functools.partial(
+        _extension_round, params=params, rng_key=rng_key, root_fn=root_fn,
+        recurrent_fn=recurrent_fn, search=search, min_len=min_len, invalid_actions=invalid_actions,
+        follow_policy_action=follow_policy_action)
 
     def cond(state):
         r, p = state
         return (r < max_rounds) & jnp.any(p.lengths < min_len)
 
-    def body(state):
-        r, p = state
-        need = p.lengths < min_len
-        root_key, search_key = jax.random.split(jax.random.fold_in(rng_key, r))
-        leaf = jax.tree.map(lambda e: e[batch_range, p.lengths], p.embeddings)
-        mask = invalid_actions(leaf) if callable(invalid_actions) else invalid_actions
-        out = mctx.muzero_policy(
-            params, search_key, root_fn(params, root_key, leaf), recurrent_fn,
-            num_simulations=num_simulations, invalid_actions=mask, max_depth=max_depth,
-            qtransform=qtransform, dirichlet_fraction=dirichlet_fraction,
-            dirichlet_alpha=dirichlet_alpha, **search_kwargs)
-        segment = greedy_path(out.search_tree, max_len)
-        p = jax.vmap(_splice_one, in_axes=(0, 0, 0, None))(p, segment, need, r + 1)
-        return r + 1, p
-
-    num_rounds, extended = jax.lax.while_loop(cond, body, (jnp.asarray(0, jnp.int32), path))
+    num_rounds, extended = jax.lax.while_loop(cond, round_fn, (jnp.asarray(0, jnp.int32), path))
     was_short = path.lengths < min_len
     return extended, ExtendInfo(
         lengths_before=path.lengths,
@@ -277,6 +285,23 @@ def extend_greedy_path(
         fraction_extended=jnp.mean(was_short.astype(jnp.float32)),
         num_rounds=num_rounds,
     )
+
+
+def _extension_round(state, *, params, rng_key, root_fn, recurrent_fn, search, min_len,
+                     invalid_actions, follow_policy_action):
+    """Round r of `extend_greedy_path`: one search from every leaf, spliced where still short."""
+    r, p = state
+    max_len = p.actions.shape[-1]
+    need = p.lengths < min_len
+    root_key, search_key = jax.random.split(jax.random.fold_in(rng_key, r))
+    batch_range = jnp.arange(p.lengths.shape[0])
+    leaf = jax.tree.map(lambda e: e[batch_range, p.lengths], p.embeddings)
+    mask = invalid_actions(leaf) if callable(invalid_actions) else invalid_actions
+    out = search(params, search_key, root_fn(params, root_key, leaf), recurrent_fn,
+                 invalid_actions=mask)
+    segment = greedy_path(out.search_tree, max_len, out.action if follow_policy_action else None)
+    p = jax.vmap(_splice_one, in_axes=(0, 0, 0, None))(p, segment, need, r + 1)
+    return r + 1, p
 
 
 def _value_targets_one(rewards: chex.Array, node_values: chex.Array, discounts: chex.Array,
@@ -309,7 +334,7 @@ def greedy_value_targets(
     discount: chex.Numeric | chex.Array = 1.0,
     alternate_sign: bool = False,
 ) -> chex.Array:
-    """n-step value targets along greedy paths, with the paper's shrinking look-ahead (§6.4).
+    """n-step value targets along greedy paths, with the paper's shrinking look-ahead (section 3.1).
 
     z^k = sum_{i<n_k} d^i u^{k+1+i} + d^{n_k} v(s^{k+n_k}), n_k = min(td_steps, N - k), for
     k = 0..L; so z^N = v(s^N), and z^k = 0 for k > N. ``d`` is ``discount`` (gamma), negated

@@ -1,5 +1,5 @@
-"""muzero-general's MuZero networks in flax: the fully connected model (SPEC §1) and its
-residual (ResNet) model.
+"""muzero-general's MuZero networks in flax: the fully connected model
+(``MuZeroFullyConnectedNetwork``) and its residual model (``MuZeroResidualNetwork``).
 
 Both expose three pure functions over a flat parameter tree (call them by name,
 ``net.apply(params, x, method="represent")``), with the hidden state always flat ``[B, E]``:
@@ -23,6 +23,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from offzero.config import Config
 
 
 class TorchDense(nn.Module):
@@ -54,7 +56,8 @@ class MLP(nn.Module):
 
 def normalize_hidden(s: jax.Array, axis: int | tuple[int, ...] = -1) -> jax.Array:
     """Per-sample min-max scaling to [0, 1] over ``axis``; 1e-5 is *added* to scales below 1e-5
-    (SPEC §1.3). The residual model scales each channel over the board (``axis=(1, 2)``)."""
+    (muzero-general's ``representation`` and ``dynamics``). The residual model scales each
+    channel over the board (``axis=(1, 2)``)."""
     lo = jnp.min(s, axis=axis, keepdims=True)
     scale = jnp.max(s, axis=axis, keepdims=True) - lo
     scale = jnp.where(scale < 1e-5, scale + 1e-5, scale)
@@ -169,7 +172,8 @@ def torch_batch_norm(train: bool) -> nn.BatchNorm:
 
 class ResNetMuZeroNet(nn.Module):
     """muzero-general's residual model ("resnet", ``downsample`` off), the code's default
-    network for TicTacToe (SPEC §5.2: 1 block, 16 channels, reduced channels 16, head layers [8]).
+    network for TicTacToe (its ``games/tictactoe.py``: 1 block, 16 channels, reduced channels 16,
+    head layers [8]).
 
     Observations ``[C, H, W]`` are used as planes; flat ones ``[D]`` as one plane of 1 x D, as
     muzero-general shapes Cartpole and the grid. The hidden state is ``[H, W, channels]``,
@@ -182,7 +186,7 @@ class ResNetMuZeroNet(nn.Module):
     hold a ``batch_stats`` collection beside ``params``. Every method uses the running averages
     (self-play, searches, bootstrap values), except on ``net.clone(train=True)``, which
     normalises by the batch and must be applied with ``mutable=["batch_stats"]`` (the trainer's
-    unroll, :func:`offzero.loss.apply_train`). Without it (the default, as in sessions 1-7) the
+    unroll, :func:`offzero.loss.apply_train`). Without it (the default) the
     variables are one pure parameter tree.
     """
 
@@ -269,3 +273,30 @@ class ResNetMuZeroNet(nn.Module):
 
 
 Network = MuZeroNet | ResNetMuZeroNet
+
+
+def make_network(cfg: Config, num_actions: int, observation_shape: tuple[int, ...]) -> Network:
+    """The fully connected model (``network=fc``) or the residual one (``network=resnet``,
+    which needs the env's ``observation_shape``)."""
+    if cfg.network == "resnet":
+        return ResNetMuZeroNet(
+            num_actions=num_actions,
+            support_size=cfg.support_size,
+            observation_shape=tuple(observation_shape),
+            blocks=cfg.resnet_blocks,
+            channels=cfg.resnet_channels,
+            reduced_channels=cfg.resnet_reduced_channels,
+            head_layers=tuple(cfg.resnet_head_layers),
+            batch_norm=cfg.resnet_batch_norm,
+            action_plane=cfg.resnet_action_plane,
+        )
+    return MuZeroNet(
+        num_actions=num_actions,
+        encoding_size=cfg.encoding_size,
+        support_size=cfg.support_size,
+        representation_layers=tuple(cfg.representation_layers),
+        dynamics_layers=tuple(cfg.dynamics_layers),
+        reward_layers=tuple(cfg.reward_layers),
+        value_layers=tuple(cfg.value_layers),
+        policy_layers=tuple(cfg.policy_layers),
+    )

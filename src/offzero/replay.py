@@ -1,4 +1,5 @@
-"""Fixed-capacity replay buffer of whole games with muzero-general's two-level PER (SPEC §3.1-3.2).
+"""Fixed-capacity replay buffer of whole games with muzero-general's two-level PER
+(docs/decisions.md, "Prioritised replay").
 
 Games are written in place while they are played: :func:`allocate` gives a starting game a slot
 (FIFO over ``G`` slots, evicting the oldest), :func:`write_step` writes each move and
@@ -7,7 +8,7 @@ games (``lengths > 0``) are ever sampled. All functions are pure and jit/vmap-ab
 batch of ``E`` parallel envs that are not starting/active/finishing are no-ops (their scatter index
 is out of bounds and dropped).
 
-Layout (``G`` games, ``T`` = max moves, ``A`` actions), SPEC §2.7:
+Layout (``G`` games, ``T`` = max moves, ``A`` actions), muzero-general's ``GameHistory`` as arrays:
 
 * ``obs [G, T+1, *obs_shape]``: observation at position t (0 = reset, ``lengths[g]`` = final).
 * ``actions [G, T]``, ``rewards [G, T]``: move at t and its reward to its mover ``to_play[t]``
@@ -16,14 +17,15 @@ Layout (``G`` games, ``T`` = max moves, ``A`` actions), SPEC §2.7:
 * ``to_play [G, T+1]``, ``legal [G, T+1, A]``.
 * ``lengths [G]``: moves of a finished game, 0 for empty or in-progress slots.
 * ``priorities [G, T]``: position priorities, already ``|err|^alpha``, 0 past the end.
-* ``extras``: name -> ``[G, T, ...]`` extra per-position fields (e.g. off-policy targets).
+* ``extras``: a pytree of extra per-position fields, every leaf ``[G, T, ...]`` (the trainer
+  stores :class:`offzero.offpolicy.OffPolicyTargets` here), or ``None``.
 
 Sampling (:func:`sample`): ``P(g) ∝ max_t p[g, t]`` over finished games, ``P(t | g) ∝ p[g, t]``
 over ``t < lengths[g]``, IS weight ``1 / (N P(g) P(t|g))`` divided by the batch max, with ``N``
 the number of stored positions. ``PRIORITY_EPS`` is added to every valid position priority so a
 game (or a whole buffer) whose priorities are all zero stays samplable, uniformly over its
-positions, instead of producing NaN probabilities (SPEC §9); with priorities of order 1e-3 or
-more its effect on the distribution is below 1e-3 relative.
+positions, instead of producing NaN probabilities (docs/decisions.md, "Prioritised replay"); with
+priorities of order 1e-3 or more its effect on the distribution is below 1e-3 relative.
 
 When no game is finished, :func:`sample` returns ``game_idx = pos = 0`` and ``is_weight = 0``
 (all finite); the caller gates training on :func:`can_sample`. ``games_added > 0`` is not the
@@ -33,13 +35,14 @@ right test, since :func:`allocate` may have evicted every finished game.
 from __future__ import annotations
 
 import functools
+from typing import Any
 
 import chex
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from offzero.targets import n_step_value
+from offzero.returns import n_step_value
 
 PRIORITY_EPS = 1e-6
 
@@ -59,7 +62,7 @@ class ReplayBuffer:
     priorities: jax.Array
     write_ptr: jax.Array
     games_added: jax.Array
-    extras: dict[str, jax.Array]
+    extras: Any
 
     @property
     def capacity(self) -> int:
@@ -75,14 +78,15 @@ def init(
     max_len: int,
     obs_shape: tuple[int, ...],
     num_actions: int,
-    extras_spec: dict[str, tuple[tuple[int, ...], jnp.dtype]] | None = None,
+    extras_like: Any = None,
 ) -> ReplayBuffer:
     """An empty buffer of ``capacity`` games of at most ``max_len`` moves.
 
-    ``extras_spec`` maps a name to ``(per-position shape, dtype)``; the field is ``[G, T, *shape]``.
+    ``extras_like``: a pytree for *one* position (arrays or ``jax.ShapeDtypeStruct``) of the extra
+    fields to store, e.g. ``OffPolicyTargets.zeros(K, A)``; each leaf becomes ``[G, T, *shape]``.
     """
     g, t, a = capacity, max_len, num_actions
-    extras = {name: jnp.zeros((g, t, *shape), dtype) for name, (shape, dtype) in (extras_spec or {}).items()}
+    extras = jax.tree.map(lambda x: jnp.zeros((g, t, *x.shape), x.dtype), extras_like)
     return ReplayBuffer(
         obs=jnp.zeros((g, t + 1, *obs_shape), jnp.float32),
         actions=jnp.zeros((g, t), jnp.int32),
@@ -141,7 +145,7 @@ def write_step(
     policy: jax.Array,
     to_play: jax.Array,
     legal: jax.Array,
-    extras: dict[str, jax.Array] | None = None,
+    extras: Any = None,
 ) -> ReplayBuffer:
     """Write position ``t`` of each active row's game.
 
@@ -150,16 +154,15 @@ def write_step(
       obs: ``[E, *obs_shape]`` observation at t; action: ``[E]`` move made at t; reward: ``[E]``
         its reward to the mover; root_value: ``[E]`` search value from ``to_play``'s view;
         policy: ``[E, A]``; to_play: ``[E]``; legal: ``[E, A]``.
-      extras: optional name -> ``[E, ...]``, a subset of ``buf.extras``.
+      extras: the extra fields of these positions, a pytree like ``buf.extras`` with leaves
+        ``[E, ...]``; None leaves them as they were.
     """
     g = _target_slots(buf, slots, active.astype(bool))
 
     def put(field: jax.Array, value: jax.Array) -> jax.Array:
         return field.at[g, t].set(value.astype(field.dtype), mode="drop")
 
-    new_extras = dict(buf.extras)
-    for name, value in (extras or {}).items():
-        new_extras[name] = put(buf.extras[name], value)
+    new_extras = buf.extras if extras is None else jax.tree.map(put, buf.extras, extras)
     return buf.replace(
         obs=put(buf.obs, obs),
         actions=put(buf.actions, action),
@@ -275,7 +278,8 @@ def _first_above(cdf: jax.Array, u: jax.Array, weights: jax.Array) -> jax.Array:
     Counting ``cdf <= u`` is the same in exact arithmetic, but XLA's cumsum does not keep a run of
     zero weights exactly flat on CPU: a zero-weight index (a game slot still being written, a
     position past a game's end) could be drawn with probability ~1 ulp, and its IS weight is then
-    1/0. Seen once: a 24-entry MiniGrid run drew an empty game slot (BUILD_NOTES, session 8).
+    1/0. Seen once: a 24-entry MiniGrid run drew an empty game slot
+    (BUILD_NOTES.md, "The NaN from the replay sampler").
     """
     positive = weights > 0
     hit = (cdf > u) & positive
@@ -366,6 +370,7 @@ def gather_obs(buf: ReplayBuffer, game_idx: jax.Array, pos: jax.Array) -> jax.Ar
     return buf.obs[game_idx, pos]
 
 
-def gather_extras(buf: ReplayBuffer, game_idx: jax.Array, pos: jax.Array) -> dict[str, jax.Array]:
-    """name -> ``[B, ...]`` extra per-position fields at the sampled positions."""
-    return {name: field[game_idx, pos] for name, field in buf.extras.items()}
+def gather_extras(buf: ReplayBuffer, game_idx: jax.Array, pos: jax.Array) -> Any:
+    """The extra per-position fields at the sampled positions: ``buf.extras`` with ``[B, ...]``
+    leaves."""
+    return jax.tree.map(lambda field: field[game_idx, pos], buf.extras)

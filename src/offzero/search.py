@@ -1,4 +1,5 @@
-"""MuZero search through ``mctx.muzero_policy``, extended only through its hooks (SPEC §2).
+"""MuZero search through ``mctx.muzero_policy``, extended only through its hooks
+(docs/decisions.md, "Search through mctx's hooks").
 
 * the root comes from representation + prediction (``RootFnOutput``), with muzero-general's
   Dirichlet noise drawn over the *legal* root actions only (mctx's own noise is switched off),
@@ -39,7 +40,7 @@ def qtransform_tree_minmax(
 
     muzero-general keeps one MinMaxStats per search and widens it, during each backup, with
     ``reward + discount * value()`` of every node on the path, *the root included* (reward 0, its
-    value the mean return of the simulations, without its own network value; SPEC §2.3). Here the
+    value the mean return of the simulations, without its own network value). Here the
     bounds are the current Q of every visited edge plus that root entry (``include_root``): the
     same set, with current rather than historical values. The root entry matters most early: with
     one visited edge and no root entry, max == min and the raw Q (up to 10 on MiniGrid, against a
@@ -63,9 +64,10 @@ def qtransform_tree_minmax(
 
 
 QTRANSFORMS: dict[str, Callable] = {
-    # the bounds over the visited edges only: what sessions 1-6 ran, kept so their runs re-run
+    # the bounds over the visited edges only: the first form offered, kept so that runs made
+    # with it re-run unchanged (docs/decisions.md, "Q normalisation")
     "tree_minmax": functools.partial(qtransform_tree_minmax, include_root=False),
-    # with muzero-general's root entry too (SPEC §2.3)
+    # with muzero-general's root entry too (its backpropagate updates MinMaxStats with the root)
     "tree_minmax_root": qtransform_tree_minmax,
     "parent_siblings": mctx.qtransform_by_parent_and_siblings,
 }
@@ -95,7 +97,7 @@ def muzero_general_root_selection(
 
     muzero-general's root visit count is the sum of its children's visits: the root's own network
     value is not a visit. So the first simulation scores every child 0 and picks one uniformly at
-    random, and exact ties are broken uniformly (SPEC §2.2). mctx instead starts the root at one
+    random, and exact ties are broken uniformly (its ``select_child``). mctx instead starts the root at one
     visit, which sends the first simulation to the highest prior. ``tree`` is unbatched.
     """
     visits = tree.children_visits[node_index]
@@ -188,15 +190,30 @@ def make_search(
     (:func:`keyed_selection`), so a seed's search is the same alone or in a batch.
     """
     recurrent_fn = make_recurrent_fn(net, discount, two_player)
-    root_fn = make_root_fn(net)
     selection = dict(pb_c_init=pb_c_init, pb_c_base=pb_c_base, qtransform=QTRANSFORMS[qtransform])
     interior = functools.partial(mctx.muzero_action_selection, **selection)
     root_select = {
         "mctx": functools.partial(interior, depth=0),
         "muzero_general": functools.partial(muzero_general_root_selection, **selection),
     }[root_selection]
-    root_select = keyed_selection(root_select, root=True)
-    interior = keyed_selection(interior, root=False)
+    seeds_search = _seeds_search(
+        net, recurrent_fn, num_simulations=num_simulations,
+        root_select=keyed_selection(root_select, root=True),
+        interior=keyed_selection(interior, root=False),
+        noise_options=dict(alpha=dirichlet_alpha, fraction=dirichlet_fraction))
+    searches = {True: _one_seed(seeds_search, True), False: _one_seed(seeds_search, False)}
+
+    def search(params, key, obs, legal, noise: bool):
+        return searches[bool(noise)](params, key, obs, legal)  # noise is static (a Python bool)
+
+    return search
+
+
+def _seeds_search(net: Network, recurrent_fn: mctx.RecurrentFn, *, num_simulations: int,
+                  root_select: Callable, interior: Callable, noise_options: dict) -> Callable:
+    """``seeds_search(params, key, obs, legal, noise)``: the search of ``S`` seeds as one mctx
+    batch of ``S * B`` roots; every argument has a leading ``[S]`` axis."""
+    root_fn = make_root_fn(net)
 
     def seeds_recurrent_fn(params, rng, action, embedding):
         """``recurrent_fn`` over ``S * B`` roots with ``[S]`` stacked parameters."""
@@ -208,15 +225,13 @@ def make_search(
         return jax.tree.map(merge, out), merge(emb)
 
     def seeds_search(params, key, obs, legal, noise: bool):
-        """The search of ``S`` seeds at once: every argument has a leading ``[S]`` axis."""
         seeds, batch = obs.shape[0], obs.shape[1]
         keys = jax.vmap(lambda k: jax.random.split(k, 3))(key)  # noise, mctx, roots
         s0 = jax.vmap(lambda p, o: net.apply(p, o, method="represent"))(params, obs)
         root = jax.vmap(root_fn)(params, s0)
         if noise:
-            noisy = jax.vmap(lambda k, logits, ok: add_root_noise(
-                k, logits, ok, dirichlet_alpha, dirichlet_fraction))(keys[:, 0], root.prior_logits,
-                                                                     legal)
+            noisy = jax.vmap(lambda k, logits, ok: add_root_noise(k, logits, ok, **noise_options))(
+                keys[:, 0], root.prior_logits, legal)
             root = root.replace(prior_logits=noisy)
         # Root prior logits of illegal actions are already -1e9 when noise is on; mask always.
         root = root.replace(prior_logits=jnp.where(legal, root.prior_logits, _NEG))
@@ -233,35 +248,34 @@ def make_search(
         return mctx.PolicyOutput(action=jnp.argmax(weights, axis=-1).astype(jnp.int32),
                                  action_weights=weights, search_tree=tree)
 
-    def make_one(noise: bool) -> Callable:
-        @jax.custom_batching.custom_vmap
-        def one(params, key, obs, legal):
-            add = lambda x: x[None]
-            out = seeds_search(jax.tree.map(add, params), add(key), add(obs), add(legal), noise)
-            return jax.tree.map(lambda x: x[0], out)
+    return seeds_search
 
-        @one.def_vmap
-        def _seeds(axis_size, in_batched, params, key, obs, legal):
-            args = (params, key, obs, legal)
-            args = jax.tree.map(
-                lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *jnp.shape(x))),
-                args, tuple(in_batched))
-            out = seeds_search(*args, noise)
-            return out, jax.tree.map(lambda _: True, out)
 
-        return one
+def _one_seed(seeds_search: Callable, noise: bool) -> Callable:
+    """The search of one seed, which under ``jax.vmap`` over seeds becomes one call of
+    ``seeds_search`` over all of them (``jax.custom_batching.custom_vmap``)."""
 
-    searches = {True: make_one(True), False: make_one(False)}
+    @jax.custom_batching.custom_vmap
+    def one(params, key, obs, legal):
+        add = lambda x: x[None]
+        out = seeds_search(jax.tree.map(add, params), add(key), add(obs), add(legal), noise)
+        return jax.tree.map(lambda x: x[0], out)
 
-    def search(params, key, obs, legal, noise: bool):
-        return searches[bool(noise)](params, key, obs, legal)  # noise is static (a Python bool)
+    @one.def_vmap
+    def _seeds(axis_size, in_batched, params, key, obs, legal):
+        args = (params, key, obs, legal)
+        args = jax.tree.map(
+            lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *jnp.shape(x))),
+            args, tuple(in_batched))
+        out = seeds_search(*args, noise)
+        return out, jax.tree.map(lambda _: True, out)
 
-    return search
+    return one
 
 
 def root_value(tree: mctx.Tree) -> chex.Array:
     """muzero-general's root value: the mean backed-up return, *excluding* the root's own network
-    value that mctx counts as the root's first visit (SPEC §2.10). ``[B]``."""
+    value that mctx counts as the root's first visit (docs/decisions.md, "Root value"). ``[B]``."""
     root = mctx.Tree.ROOT_INDEX
     return _simulation_mean(tree.node_values[:, root], tree.node_visits[:, root],
                             tree.raw_values[:, root])

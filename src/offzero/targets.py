@@ -1,6 +1,6 @@
-"""On-policy MuZero targets for one replay position (muzero-general ``make_target``, SPEC §3.3-3.6).
+"""On-policy MuZero targets for one replay position (muzero-general's ``make_target``).
 
-Indexing follows the buffer layout of :mod:`offzero.replay` (SPEC §2.7): position ``t`` of a game
+Indexing follows the buffer layout of :mod:`offzero.replay` (``GameHistory``): position ``t`` of a game
 of ``T_g = lengths[g]`` moves has observation ``obs[t]`` (``t = 0 .. T_g``), and the move made
 there is ``actions[t]`` with reward ``rewards[t]`` to its mover ``to_play[t]``. In
 muzero-general's words ``action_history[j] = actions[j-1]`` and ``reward_history[j] =
@@ -18,24 +18,23 @@ j > T_g    0            0                   uniform 1/A      uniformly random ac
 
 ``z_j`` is the n-step return (n = ``td_steps``, discount gamma) seen by ``to_play[j]``: rewards
 ``reward_history[j+1 .. min(j+n, T_g)]`` plus, if ``b = j+n < T_g``, ``gamma^n`` times the
-bootstrap value at ``b``. With ``two_player`` the signs are the corrected (muzero-general HEAD,
-SPEC §0 V1) ones: a reward counts positive iff its mover ``to_play[m-1]`` is ``to_play[j]``; the
-bootstrap, given from ``to_play[b]``'s view, is negated iff ``to_play[b] != to_play[j]``.
+bootstrap value at ``b``. With ``two_player`` the signs are muzero-general's corrected ones
+(docs/decisions.md, "Two-player value signs"): a reward counts positive iff its mover
+``to_play[m-1]`` is ``to_play[j]``; the bootstrap, given from ``to_play[b]``'s view, is negated
+iff ``to_play[b] != to_play[j]``.
 
 Everything here is written for one sample and batched with ``vmap`` (:func:`make_targets`).
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import chex
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-if TYPE_CHECKING:
-    from offzero.replay import ReplayBuffer
+from offzero.replay import ReplayBuffer
+from offzero.returns import n_step_value
 
 
 @struct.dataclass
@@ -48,7 +47,7 @@ class Targets:
       policy: ``[K+1, A]`` float32 root visit distributions (uniform for ``j >= T_g``).
       actions: ``[K+1]`` int32 action fed to dynamics step k (entry 0 unused, set to 0).
       mask: ``[K+1]`` bool, ``j <= T_g`` (a real observation exists at ``j``); informational.
-      grad_scale: ``[]`` float32, ``min(K, T_g + 1 - pos)`` (SPEC §3.6).
+      grad_scale: ``[]`` float32, ``min(K, T_g + 1 - pos)`` (muzero-general's ``gradient_scale_batch``).
     """
 
     value: jax.Array
@@ -57,56 +56,6 @@ class Targets:
     actions: jax.Array
     mask: jax.Array
     grad_scale: jax.Array
-
-
-def n_step_value(
-    rewards: jax.Array,
-    to_play: jax.Array,
-    length: jax.Array,
-    j: jax.Array,
-    bootstrap_value: jax.Array,
-    *,
-    td_steps: int,
-    discount: float | jax.Array,
-    two_player: bool,
-    legacy_sign: bool = False,
-) -> jax.Array:
-    """The value target ``z_j`` of position ``j`` of one game (muzero-general ``compute_target_value``).
-
-    Args:
-      rewards: ``[T]`` ``rewards[t]`` earned by ``to_play[t]`` for the move at ``t``.
-      to_play: ``[T+1]`` player to move at each position.
-      length: ``[]`` int, number of moves ``T_g`` of the game.
-      j: ``[]`` int, the position (any value >= 0; ``j >= T_g`` gives 0).
-      bootstrap_value: ``[]`` value of position ``j + td_steps`` from ``to_play[j+td_steps]``'s
-        view; used only if ``j + td_steps < T_g``.
-      td_steps: static n of the n-step return.
-      discount: gamma, a float or ``[]`` array.
-      two_player: static; if False all signs are +.
-      legacy_sign: static; paper-era (wrong, SPEC §0 V1) reward sign, + iff
-        ``to_play[j] == to_play[j+1+i]``. For ablation only.
-
-    Returns:
-      ``[]`` float32 ``z_j``.
-    """
-    max_len = rewards.shape[0]
-    i = jnp.arange(td_steps)
-    move = j + i  # reward_history[j+1+i] = rewards[j+i], earned by to_play[j+i]
-    gamma = jnp.asarray(discount, jnp.float32)
-    powers = gamma ** i.astype(jnp.float32)
-    r = rewards[jnp.clip(move, 0, max_len - 1)]
-    boot_pos = j + td_steps
-    if two_player:
-        me = to_play[jnp.clip(j, 0, max_len)]
-        mover = to_play[jnp.clip(move + int(legacy_sign), 0, max_len)]
-        reward_sign = jnp.where(mover == me, 1.0, -1.0)
-        boot_sign = jnp.where(to_play[jnp.clip(boot_pos, 0, max_len)] == me, 1.0, -1.0)
-    else:
-        reward_sign = jnp.ones_like(powers)
-        boot_sign = jnp.float32(1.0)
-    reward_term = jnp.sum(jnp.where(move < length, reward_sign * powers * r, 0.0))
-    boot = gamma ** jnp.float32(td_steps) * boot_sign * bootstrap_value
-    return reward_term + jnp.where(boot_pos < length, boot, 0.0)
 
 
 def bootstrap_positions(
@@ -152,7 +101,8 @@ def make_target(
       buf: the replay buffer.
       g: ``[]`` int game slot; pos: ``[]`` int position (``0 <= pos < T_g`` for real samples).
       bootstrap_values: ``[K+1]`` value of ``obs[g, bootstrap_positions(...)[k]]`` from the view of
-        the player to move there (the current network's: reanalysed bootstrap, SPEC §3.4).
+        the player to move there (the current network's;
+        docs/decisions.md, "Reanalysed bootstrap at batch time").
       key: PRNG key for the random actions past the end of the game.
       num_unroll_steps: static K. td_steps: static n. discount: gamma.
       two_player: static, signed value targets. num_actions: static A.
