@@ -74,6 +74,13 @@ def main(argv: list[str]) -> int:
     if extras["resume"] and not extras["out"]:
         print("error: resume=true needs out=<run directory>", file=sys.stderr)
         return 2
+    from offzero.rundir import RunDirError, check_not_in_use
+
+    try:  # a directory in use is refused before JAX loads (checked again under the lock)
+        check_not_in_use(out)
+    except RunDirError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     from offzero.distributed import barrier, configure_cpu_devices, initialize, is_primary
 
     try:

@@ -72,6 +72,13 @@ def main(argv: list[str]) -> int:
     except (ConfigError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    from offzero.rundir import RunDirError, check_not_in_use
+
+    try:  # a sweep in use is refused before JAX loads (its cells are checked later)
+        check_not_in_use(Path(sweep["out"]))
+    except RunDirError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
 
     from offzero.distributed import barrier, configure_cpu_devices, initialize, is_primary
 
@@ -86,7 +93,7 @@ def main(argv: list[str]) -> int:
         return 2
     from offzero.checkpoint import CheckpointError
     from offzero.experiment import RunError
-    from offzero.rundir import RunDirError, RunLock, WriteError
+    from offzero.rundir import RunLock, WriteError
 
     root = Path(sweep["out"])
     lock = None

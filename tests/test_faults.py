@@ -163,19 +163,35 @@ def test_every_fault_in_turn_then_the_run_ends_as_an_uninterrupted_one(tmp_path,
     _same_run(out, reference)
 
 
+# runs a script's main() with argv[2:], then prints its exit status and the top-level modules
+# it loaded
+LOADED_AFTER = """
+import json, runpy, sys
+sys.argv = sys.argv[1:]
+try:
+    runpy.run_path(sys.argv[0], run_name="__main__")
+except SystemExit as exit:
+    print("EXIT", exit.code)
+print(json.dumps(sorted({m.split(".")[0] for m in sys.modules})))
+"""
+
+
 def test_a_second_process_is_refused_at_once(tmp_path):
     """run.py on a run directory, and sweep.py on a sweep, that another process holds: exit 2
-    with one line naming the holder, before any work, and nothing written."""
+    with one line naming the holder, before JAX loads, and nothing written."""
     run, root = tmp_path / "run", tmp_path / "sweep"
     args = [f"{k}={v}" for k, v in SMALL.items()]
     with RunLock(run), RunLock(root):
         before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
         for command in (RUN + args + [f"out={run}", "resume=true"],
                         SWEEP + [f"out={root}", "ns=3", "steps=20"]):
-            proc = subprocess.run(command, capture_output=True, text=True, timeout=120)
+            proc = subprocess.run([sys.executable, "-c", LOADED_AFTER, *command[1:]],
+                                  capture_output=True, text=True, timeout=120)
             lines = proc.stderr.strip().splitlines()
-            assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+            assert "EXIT 2" in proc.stdout and len(lines) == 1, (proc.stdout, proc.stderr)
             assert lines[0].startswith("error: ") and f"in use by process {os.getpid()}" in lines[0]
+            loaded = json.loads(proc.stdout.splitlines()[-1])
+            assert not {"jax", "orbax", "flax"} & set(loaded), loaded
         assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
 
 
