@@ -21,6 +21,7 @@ _API = {
     "Env": "offzero.envs.core",
     "State": "offzero.envs.core",
     "register_envs": "offzero.envs.gym",
+    "kply": "offzero.envs.kply",
     "MiniGrid": "offzero.envs.minigrid",
     "OPPONENTS": "offzero.envs.opponents",
     "expert": "offzero.envs.opponents",

@@ -1,5 +1,8 @@
 """TicTacToe opponents: pure JAX policies ``policy(state, key) -> action`` (int32 scalar).
 
+(``random`` works for any env; the k-ply search opponent of any env is ``offzero.envs.kply``,
+``get_opponent("ply2", env)``.)
+
 Each takes one (unbatched) ``TicTacToe`` state and plays for ``state.current_player``; vmap for
 batches. All are jit/vmap-able and deterministic given the key.
 
@@ -158,11 +161,18 @@ def minimax(state: State, key: jax.Array) -> jax.Array:
 OPPONENTS: dict[str, Policy] = {"expert": expert, "random": random, "minimax": minimax}
 
 
-def get_opponent(name: str) -> Policy:
-    """The opponent policy called ``name``, one of ``OPPONENTS`` (ValueError otherwise)."""
+def get_opponent(name: str, env=None) -> Policy:
+    """The opponent policy called ``name``: one of ``OPPONENTS`` (TicTacToe states only), or
+    ``"ply<k>"``, the k-ply search of ``env`` (``offzero.envs.kply``; any env). ValueError
+    otherwise."""
+    if isinstance(name, str) and name.startswith("ply") and name[3:].isdigit() and env is not None:
+        from offzero.envs.kply import kply
+
+        return kply(env, int(name[3:]))
     try:
         return OPPONENTS[name]
     except (KeyError, TypeError):
         raise ValueError(
-            f"unknown opponent {name!r}; expected one of {sorted(OPPONENTS)}"
+            f"unknown opponent {name!r}; expected one of {sorted(OPPONENTS)} or ply1..ply4 "
+            "(with an env)"
         ) from None

@@ -14,11 +14,17 @@ _KWARGS: dict[str, tuple[str, ...]] = {"cartpole": (), "minigrid": ("n",), "tict
 
 
 def make(name: str, **kwargs: Any) -> Env:
-    """Builds env ``name`` in {"cartpole", "minigrid", "tictactoe"}.
+    """Builds env ``name`` in {"cartpole", "minigrid", "tictactoe"}, or a library env
+    ``"pgx:<id>"``, ``"gymnax:<id>"``, ``"navix:<id>"`` (``offzero.envs.adapters.make``).
 
-    ``minigrid`` takes ``n`` (static int >= 2, default 3); the others take no kwargs.
-    Raises ``ValueError`` for an unknown name, an unknown kwarg or a bad ``n``.
+    ``minigrid`` takes ``n`` (static int >= 2, default 3); the others take no kwargs (library
+    envs: their adapter's). Raises ``ValueError`` for an unknown name, an unknown kwarg or a bad
+    ``n``, and, for a library env, a missing library (naming the install command).
     """
+    if isinstance(name, str) and ":" in name:
+        from offzero.envs.adapters import make as make_library_env
+
+        return make_library_env(name, **kwargs)
     if name not in ENVS:
         raise ValueError(f"unknown env {name!r}; expected one of {sorted(ENVS)}")
     unknown = sorted(set(kwargs) - set(_KWARGS[name]))

@@ -1,7 +1,8 @@
 """Train offzero from the command line: ``python experiments/run.py env=minigrid n=6 variant=decay``.
 
 Every key of ``offzero.config.Config`` can be set as ``key=value``; unset keys take the paper's
-value for the chosen game. Runner keys: ``out=DIR`` (default ``runs/<env>-<n>-<variant>-<time>``),
+value for the chosen game. Runner keys: ``out=DIR`` (default ``runs/<env>-<n>-<variant>-<time>``,
+``pgx:connect_four`` written ``pgx-connect_four``),
 ``print_config=true`` (print the resolved config and exit). ``--help`` lists every key.
 """
 
@@ -67,7 +68,9 @@ def main(argv: list[str]) -> int:
         print("error: a run over several processes needs out=<shared run directory>",
               file=sys.stderr)
         return 2
-    name = f"{cfg.env}-{cfg.n if cfg.env == 'minigrid' else 0}-{cfg.variant}"
+    from offzero.config import env_slug
+
+    name = f"{env_slug(cfg.env)}-{cfg.n if cfg.env == 'minigrid' else 0}-{cfg.variant}"
     out = Path(extras["out"] or f"runs/{name}-{time.strftime('%Y%m%d-%H%M%S')}")
     if extras["resume"] and not extras["out"]:
         print("error: resume=true needs out=<run directory>", file=sys.stderr)
@@ -84,6 +87,15 @@ def main(argv: list[str]) -> int:
     try:
         configure_cpu_devices(cfg.cpu_devices, [cfg.seeds], extras["num_processes"])
         initialize(extras["coordinator"], extras["num_processes"], extras["process_id"])
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+    try:  # a library env is made once here, so that a bad id is answered before out= exists
+        if ":" in cfg.env:
+            from offzero.train import env_from_config
+
+            env_from_config(cfg)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -19,8 +19,8 @@ SWEEP_KEYS = {"out": "runs/sweep", "envs": "minigrid", "ns": "6",
               # a sweep over several processes/hosts, as run.py (README "Several hosts")
               "coordinator": "", "num_processes": 1, "process_id": 0}
 SWEEP_HELP = {
-    "out": "root directory; each (env, n) cell is written to OUT/<env>-<n>",
-    "envs": "comma-separated games: cartpole, minigrid, tictactoe",
+    "out": "root directory; each (env, n) cell is written to OUT/<env>-<n> (':' written '-')",
+    "envs": "comma-separated: cartpole, minigrid, tictactoe, pgx:<id>, gymnax:<id>, navix:<id>",
     "ns": "comma-separated MiniGrid sizes (ignored for the other games)",
     "variants": "comma-separated variants, vmapped in one program per cell "
                 "(decay_vp is dropped outside cartpole)",
@@ -42,7 +42,7 @@ def main(argv: list[str]) -> int:
     if any(a in ("-h", "--help", "help") for a in argv):
         print(_help())
         return 0
-    from offzero.config import ConfigError
+    from offzero.config import ConfigError, game_of
     from offzero.overrides import convert_value, parse_overrides
 
     sweep = dict(SWEEP_KEYS)
@@ -60,7 +60,7 @@ def main(argv: list[str]) -> int:
             for n in ns:
                 extra = [f"env={env}"] + ([f"n={n}"] if n is not None else [])
                 variants = sweep["variants"].split(",")
-                if "decay_vp" in variants and env != "cartpole":
+                if "decay_vp" in variants and game_of(env) != "cartpole":
                     variants = [v for v in variants if v != "decay_vp"]
                 # resolve() validates each variant for this env
                 for v in variants:
@@ -82,11 +82,21 @@ def main(argv: list[str]) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    try:  # library envs are made once here, so that a bad id is answered before any cell exists
+        from offzero.train import env_from_config
+
+        for cfg, _ in cells:
+            if ":" in cfg.env:
+                env_from_config(cfg)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    from offzero.config import env_slug
     from offzero.experiment import run_experiment
 
     root = Path(sweep["out"])
     for index, (cfg, variants) in enumerate(cells):
-        cell = root / f"{cfg.env}-{cfg.n if cfg.env == 'minigrid' else 0}"
+        cell = root / f"{env_slug(cfg.env)}-{cfg.n if cfg.env == 'minigrid' else 0}"
         done = (cell / "summary.json").exists()
         resume = (cell / "checkpoints").exists() and (cell / "config.json").exists()
         barrier(f"sweep: cell {index} inspected")  # every process decides before any writes

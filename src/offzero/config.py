@@ -2,7 +2,9 @@
 
 Every field left ``None`` is filled from the preset of the chosen game (the paper's parameters of
 section 4; docs/decisions.md for the ambiguous ones),
-so ``Config(env="cartpole")`` after :func:`resolve` is the paper's Cartpole run. Shape-setting
+so ``Config(env="cartpole")`` after :func:`resolve` is the paper's Cartpole run. Library envs
+(``env=pgx:<id>``, ``gymnax:<id>``, ``navix:<id>``, see ``offzero.envs.adapters``) take the preset
+of their id, else their library's, and the decay schedule of their closest paper game. Shape-setting
 fields (simulations, unroll steps, batch, grid size, ...) are static Python values; the loss
 weights alpha, beta, gamma, delta become arrays inside the compiled program, so variants can be
 vmapped like seeds.
@@ -13,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-ENVS = ("cartpole", "minigrid", "tictactoe")
+ENVS = ("cartpole", "minigrid", "tictactoe")  # the paper's games; library envs are "<lib>:<id>"
 SEARCHES = ("muzero", "gumbel")
 VARIANTS = ("muzero", "m0off", "m0gb", "m0offv", "m0all", "decay", "decay_vp")
 QTRANSFORMS = ("parent_siblings", "tree_minmax", "tree_minmax_root")
@@ -30,15 +32,24 @@ VARIANT_WEIGHTS = {
 }
 
 # Piecewise-constant decay of gamma (and delta for decay_vp), the paper's Table 2: boundaries in train
-# steps, multiplying the starting weight by 1, 0.5, then 0.
+# steps, multiplying the starting weight by 1, 0.5, then 0. Keyed by paper game (:func:`game_of`).
 DECAY_BOUNDARIES = {"cartpole": (6250, 12500), "tictactoe": (6250, 12500), "minigrid": (5000, 10000)}
+
+# The paper game closest to a library env: its decay boundaries, its summary figures (Cartpole's
+# steps until solved), its variants (decay_vp is Cartpole's). Per id, else per library.
+CLOSEST_GAME = {
+    "pgx:tic_tac_toe": "tictactoe", "pgx:connect_four": "tictactoe", "pgx": "tictactoe",
+    "gymnax:CartPole-v1": "cartpole", "gymnax": "cartpole", "navix": "minigrid",
+}
+OPPONENTS = ("expert", "random", "minimax")  # offzero's TicTacToe opponents (envs/opponents.py)
+PLY_OPPONENTS = tuple(f"ply{k}" for k in range(1, 5))  # k-ply search of any env (envs/kply.py)
 
 
 @dataclass
 class Config:
     """A training run. ``None`` means "the paper's value for this game" (see ``PRESETS``)."""
 
-    env: str = "minigrid"  # cartpole | minigrid | tictactoe
+    env: str = "minigrid"  # cartpole | minigrid | tictactoe | pgx:<id> | gymnax:<id> | navix:<id>
     n: int | None = None  # MiniGrid side length (minigrid only; default 6)
     variant: str = "muzero"  # muzero m0off m0gb m0offv m0all decay decay_vp
     seeds: int = 1  # seeds trained at once (a vmap axis)
@@ -105,7 +116,8 @@ class Config:
     eval_every: int | None = None  # train steps between evaluations
     eval_episodes: int | None = None  # test games per seed and evaluation
     eval_noise: bool = True  # root noise in test games, as muzero-general does
-    opponent: str = "expert"  # TicTacToe test opponent: expert | random | minimax
+    opponent: str | None = None  # 2-player test opponent: expert random minimax (tictactoe) ply1..ply4
+    eval_second: bool = False  # two-player envs: also eval_episodes test games with MuZero second
     checkpoint_every: int = 5000  # train steps between checkpoints (and one at the end)
     devices: int = 0  # devices to shard the seed/variant axis over (0 = all visible)
     cpu_devices: int = 0  # single-threaded CPU devices for the runs (0 = auto, 1 = XLA's one)
@@ -121,7 +133,7 @@ PRESETS: dict[str, dict] = {
         encoding_size=8, support_size=10, representation_layers=[], dynamics_layers=[16],
         reward_layers=[16], value_layers=[16], policy_layers=[16], batch_size=128,
         lr_init=0.02, lr_decay_rate=0.9, lr_decay_steps=1000, value_loss_weight=1.0,
-        buffer_size=500, num_unroll_steps=10, td_steps=50, eval_episodes=4,
+        buffer_size=500, num_unroll_steps=10, td_steps=50, eval_episodes=4, opponent="expert",
     ),
     "tictactoe": dict(
         steps=25000, num_envs=4, train_ratio=1.0, num_simulations=25, discount=1.0,
@@ -129,7 +141,7 @@ PRESETS: dict[str, dict] = {
         encoding_size=8, support_size=1, representation_layers=[], dynamics_layers=[16],
         reward_layers=[16], value_layers=[], policy_layers=[], batch_size=64,
         lr_init=0.003, lr_decay_rate=1.0, lr_decay_steps=10000, value_loss_weight=0.25,
-        buffer_size=3000, num_unroll_steps=3, td_steps=9, eval_episodes=32,
+        buffer_size=3000, num_unroll_steps=3, td_steps=9, eval_episodes=32, opponent="expert",
     ),
     "minigrid": dict(
         n=6, num_envs=4, train_ratio=1.0, num_simulations=5, discount=0.978,
@@ -137,9 +149,37 @@ PRESETS: dict[str, dict] = {
         encoding_size=5, support_size=10, representation_layers=[16], dynamics_layers=[16],
         reward_layers=[16], value_layers=[16], policy_layers=[16], batch_size=32,
         lr_init=0.0064, lr_decay_rate=1.0, lr_decay_steps=1000, value_loss_weight=1.0,
-        buffer_size=5000, num_unroll_steps=7, td_steps=7, eval_episodes=16,
+        buffer_size=5000, num_unroll_steps=7, td_steps=7, eval_episodes=16, opponent="expert",
     ),
 }
+# Library envs (README "Library environments" lists them). The same game as a paper
+# game takes that game's preset; pgx's rewards are +-1 where offzero's TicTacToe gives 20. The
+# test opponent of the two-player games is ply2 (win when it can, else block, else random: what
+# muzero-general's TicTacToe and Connect4 experts do).
+PRESETS["pgx:tic_tac_toe"] = dict(PRESETS["tictactoe"], opponent="ply2")
+PRESETS["gymnax:CartPole-v1"] = dict(PRESETS["cartpole"])
+del PRESETS["gymnax:CartPole-v1"]["opponent"]
+# Connect Four: muzero-general's games/connect4.py for the game and the network (max_moves 42,
+# discount 1, root_dirichlet_alpha 0.3, support_size 10, encoding_size 32, fc layers
+# [] [64] [64] [] [], value_loss_weight 0.25, num_unroll_steps = td_steps = 42, temperature 1);
+# the paper's TicTacToe run for the budget and optimiser (25k steps, 4 games, train_ratio 1,
+# batch 64, Adam lr 0.003, buffer 3000 games, 32 test games); 50 simulations where muzero-general
+# uses 200 (a quarter, for the CPU).
+PRESETS["pgx:connect_four"] = dict(
+    steps=25000, num_envs=4, train_ratio=1.0, num_simulations=50, discount=1.0,
+    dirichlet_alpha=0.3, temperatures=[1.0], temperature_fractions=[],
+    encoding_size=32, support_size=10, representation_layers=[], dynamics_layers=[64],
+    reward_layers=[64], value_layers=[], policy_layers=[], batch_size=64,
+    lr_init=0.003, lr_decay_rate=1.0, lr_decay_steps=10000, value_loss_weight=0.25,
+    buffer_size=3000, num_unroll_steps=42, td_steps=42, eval_episodes=32, opponent="ply2",
+)
+# navix's Empty rooms are the paper's MiniGrid with walls around it and MiniGrid's own seven
+# egocentric actions: the paper's MiniGrid preset (15k steps, its n <= 4 budget), with 500 games
+# of replay (navix's episodes run to 100 steps, 16x the paper's 6x6 grid's 12).
+PRESETS["navix"] = dict(PRESETS["minigrid"], steps=15000, buffer_size=500)
+del PRESETS["navix"]["n"], PRESETS["navix"]["opponent"]
+PRESETS["pgx"] = PRESETS["pgx:connect_four"]  # a pgx game without a preset of its own
+PRESETS["gymnax"] = PRESETS["gymnax:CartPole-v1"]  # a gymnax env without one
 
 
 # Keys of MuZero's pUCT search only (search=gumbel has its own root noise and Q transform).
@@ -157,14 +197,50 @@ def user_keys() -> list[str]:
     return [f.name for f in dataclasses.fields(Config) if not f.name.startswith("_")]
 
 
+def check_env_name(env: str) -> None:
+    """:class:`ConfigError` unless ``env`` is a paper game or a library env whose library is
+    installed (``offzero.envs.adapters.validate``: nothing is imported)."""
+    if env in ENVS:
+        return
+    from offzero.envs.adapters import validate
+
+    try:
+        validate(env)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+
+
+def game_of(env: str) -> str:
+    """The paper game closest to ``env`` (``CLOSEST_GAME``; a paper game is its own)."""
+    return env if env in ENVS else CLOSEST_GAME.get(env, CLOSEST_GAME.get(env.partition(":")[0], env))
+
+
+def preset_of(env: str) -> dict:
+    """The preset of ``env``: its own, else its library's (``PRESETS``)."""
+    return PRESETS[env] if env in PRESETS else PRESETS[env.partition(":")[0]]
+
+
+def num_players_of(env: str) -> int:
+    """Players of env ``env`` (2 for tictactoe and pgx's two-player games), without making it."""
+    if env in ENVS:
+        return 2 if env == "tictactoe" else 1
+    from offzero.envs.adapters import num_players
+
+    return num_players(env)
+
+
+def env_slug(env: str) -> str:
+    """``env`` as a part of a path: ``pgx:connect_four`` -> ``pgx-connect_four``."""
+    return env.replace(":", "-")
+
+
 def resolve(cfg: Config) -> Config:
     """Fills every ``None`` from the game's preset and validates; raises :class:`ConfigError`."""
-    if cfg.env not in ENVS:
-        raise ConfigError(f"env={cfg.env!r} is unknown; allowed: {', '.join(ENVS)}")
+    check_env_name(cfg.env)
     if cfg.env != "minigrid" and cfg.n is not None:
         raise ConfigError(f"n applies only to env=minigrid, not env={cfg.env}")
     values = dataclasses.asdict(cfg)
-    for key, value in PRESETS[cfg.env].items():
+    for key, value in preset_of(cfg.env).items():
         if values.get(key) is None:
             values[key] = value
     if cfg.env == "minigrid" and values["steps"] is None:
@@ -188,13 +264,31 @@ def _check(ok: bool, message: str) -> None:
         raise ConfigError(message)
 
 
+def _validate_env(c: Config) -> None:
+    """The keys whose allowed values depend on the env: opponent, eval_second, network."""
+    players = num_players_of(c.env)
+    allowed = (OPPONENTS if c.env == "tictactoe" else ("random",)) + PLY_OPPONENTS
+    if players == 2:
+        _check(c.opponent in allowed,
+               f"opponent={c.opponent!r} is unknown for env={c.env}; allowed: {', '.join(allowed)}")
+    else:  # not used by one-player envs; the paper's games keep the value they always had
+        _check(c.opponent is None or c.opponent in OPPONENTS + PLY_OPPONENTS,
+               f"opponent={c.opponent!r} is unknown; allowed: {', '.join(OPPONENTS + PLY_OPPONENTS)}")
+    _check(not c.eval_second or players == 2,
+           f"eval_second=true needs a two-player env (tictactoe, a two-player pgx game), not env={c.env}")
+    _check(c.network == "fc" or c.env in ENVS,
+           f"network={c.network} reads observations as [C, H, W] planes (offzero's envs); library "
+           f"envs such as env={c.env} give [H, W, C]: use network=fc")
+
+
 def _validate(c: Config) -> None:
+    _validate_env(c)
     _check(c.variant in VARIANTS, f"variant={c.variant!r} is unknown; allowed: {', '.join(VARIANTS)}")
     if c.env == "minigrid":
         _check(c.n >= 2, f"n={c.n} is out of range; allowed: an integer >= 2")
     explicit = [w is not None for w in (c.alpha, c.beta, c.gamma, c.delta)]
     _check(
-        not (c.variant == "decay_vp" and c.env != "cartpole" and not any(explicit)),
+        not (c.variant == "decay_vp" and game_of(c.env) != "cartpole" and not any(explicit)),
         f"variant=decay_vp is defined for env=cartpole only (the paper); for env={c.env} "
         "give alpha= beta= gamma= delta= or choose one of "
         + ", ".join(v for v in VARIANTS if v != "decay_vp"),
@@ -253,8 +347,6 @@ def _validate(c: Config) -> None:
            f"offpolicy_path={c.offpolicy_path!r} is unknown; allowed: full, unroll")
     _check(c.offpolicy_end in ("absorb", "continue"),
            f"offpolicy_end={c.offpolicy_end!r} is unknown; allowed: absorb, continue")
-    _check(c.opponent in ("expert", "random", "minimax"),
-           f"opponent={c.opponent!r} is unknown; allowed: expert, random, minimax")
     _check(len(c.temperatures) == len(c.temperature_fractions) + 1,
            "temperatures needs exactly one more entry than temperature_fractions")
     _check(all(t >= 0 for t in c.temperatures), "temperatures must be >= 0")

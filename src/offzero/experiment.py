@@ -32,6 +32,9 @@ from offzero.overrides import config_to_dict
 from offzero.train import Trainer, TrainState, decay_mask, make_train
 
 SOLVED_THRESHOLDS = (195.0, 475.0)
+TWO_PLAYER_SUMMARY = ("win", "draw", "loss_rate", "muzero_reward", "opponent_reward", "win_first",
+                      "draw_first", "loss_first", "win_second", "draw_second", "loss_second",
+                      "muzero_reward_second", "opponent_reward_second")
 # XLA options for the program that builds the initial state. It runs once, so LLVM's default
 # (level 3) optimisation is wasted: level 1 compiles it 2-3x faster (the PRNG's unrolled rounds
 # dominate) and gives a bit-identical state (tests/test_runner.py checks it).
@@ -416,7 +419,8 @@ def _rows(runs: list[Instance], host: dict, call: int, wall: float) -> list[dict
 
 def summarise(cfg: Config, rows: list[dict]) -> dict:
     """Per variant: final and best returns per seed and across seeds, Cartpole steps until
-    solved, TicTacToe W/D/L. A single-variant run also has these at the top level."""
+    solved, two-player W/D/L (per side too with ``eval_second``). A single-variant run also has
+    these at the top level."""
     names = list(dict.fromkeys(r.get("variant", cfg.variant) for r in rows))
     per = {v: _summarise_variant(cfg, [r for r in rows if r.get("variant", cfg.variant) == v])
            for v in names}
@@ -437,11 +441,11 @@ def _summarise_variant(cfg: Config, rows: list[dict]) -> dict:
         best_return=dict(per_seed=best, mean=float(np.mean(best))),
         train_steps=[by_seed[s][-1]["train_step"] for s in seeds],
     )
-    if cfg.env == "cartpole":
+    if cfg.env == "cartpole" or cfg.env == "gymnax:CartPole-v1":
         out["steps_until_solved"] = {
             str(int(t)): steps_until_solved(rows, t) for t in SOLVED_THRESHOLDS}
-    if cfg.env == "tictactoe":
-        for key in ("win", "draw", "loss_rate", "muzero_reward", "opponent_reward"):
+    for key in TWO_PLAYER_SUMMARY:  # two-player games (and the per-side ones of eval_second)
+        if rows and key in rows[-1]:
             vals = [by_seed[s][-1][key] for s in seeds]
             out[key] = dict(per_seed=vals, mean=float(np.mean(vals)), std=float(np.std(vals)))
     return out

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from offzero.config import DECAY_BOUNDARIES, Config, decays
+from offzero.config import DECAY_BOUNDARIES, Config, decays, game_of
 
 
 def temperature_at(cfg: Config, train_step: jax.Array) -> jax.Array:
@@ -38,6 +38,6 @@ def weights_at(cfg: Config, weights: jax.Array, decay: jax.Array, train_step: ja
     """(alpha, beta, gamma, delta) at ``train_step``: the entries with ``decay`` = 1 follow the
     game's piecewise-constant schedule x1, x0.5, x0 (the paper's Table 2), an optax schedule
     inside jit. Both arrays are traced, so variants (decaying or not) share one vmapped program."""
-    b1, b2 = DECAY_BOUNDARIES[cfg.env]
+    b1, b2 = DECAY_BOUNDARIES[game_of(cfg.env)]
     factor = optax.piecewise_constant_schedule(1.0, {b1: 0.5, b2: 0.0})(train_step)
     return weights * jnp.where(decay > 0, factor, 1.0)
