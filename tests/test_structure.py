@@ -84,7 +84,7 @@ def test_envs_and_gymnasium_registration_are_explicit():
 
 
 SCRIPTS = ["run.py", "sweep.py", "evaluate.py", "report.py", "ttt_probe.py", "bench.py",
-           "ttt_baselines.py"]
+           "ttt_baselines.py", "parity.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
