@@ -34,6 +34,17 @@ one stream of kernels against it.
 Times are medians over ``--reps`` repetitions after a warm-up run; compile time
 (``.lower().compile()``) is reported apart and excluded.
 
+Library envs (``--library-envs``, default every one whose library is installed of
+pgx:tic_tac_toe, pgx:connect_four, gymnax:CartPole-v1, navix:Navix-Empty-5x5-v0): two rows per
+env and size in the same process, the same program shape for both: ``jit`` of a ``lax.scan``
+over ``--steps`` steps of ``vmap`` over N envs, actions uniformly random among the legal ones
+(pre-drawn uniforms), each side resetting finished episodes its own way: "offzero adapter" =
+``AutoReset(adapter).step`` (a reset from a fresh key selected where the state was finished),
+"<library> own step" = the library's stepping as its docs use it: pgx's ``step`` wrapped in
+``pgx.experimental.auto_reset``, gymnax's ``env.step`` and navix's ``env.step`` (both reset by
+themselves). Counting there: every env of every scan step (``N * steps``), resets included, for
+both rows alike; ``vs_library`` in the summary is the adapter's rate over the library's.
+
 * ``search``: root searches per second of the compiled search (``jit`` of ``make_search(...)``,
   root noise on, the whole ``PolicyOutput`` incl. the tree returned) with the Cartpole preset's
   network (freshly initialised weights) at 5, 25 and 50 simulations over ``B`` roots (Cartpole
@@ -102,6 +113,11 @@ def _parser() -> argparse.ArgumentParser:
     envs.add_argument("--quick", action="store_true", help="sizes 1, 64, 1024; 100 steps")
     envs.add_argument("--steps", type=int, default=None, help="scan steps per repetition")
     envs.add_argument("--reps", type=int, default=3, help="timed repetitions (median)")
+    envs.add_argument("--library-envs", default=None,
+                      help="comma list of library envs to time against their library's own step "
+                           "(default: those of LIBRARY_ENVS whose library is installed; 'none')")
+    envs.add_argument("--skip-native", action="store_true",
+                      help="only the library-env rows (not offzero's own envs nor gymnasium)")
     envs.add_argument("--host-devices", type=int, default=os.cpu_count() or 1,
                       help="XLA CPU devices to split the env axis over (default: one per core; "
                            "1 = single-device rows only)")
@@ -158,6 +174,8 @@ from offzero.search import make_search  # noqa: E402
 from offzero.train import make_network, make_train  # noqa: E402
 
 REFRESH_EVERY = 8  # steps per block sharing one draw of start states ("pool" resets)
+LIBRARY_ENVS = ("pgx:tic_tac_toe", "pgx:connect_four", "gymnax:CartPole-v1",
+                "navix:Navix-Empty-5x5-v0")
 
 # muzero-general's train steps/s measured on this machine (1 seed). It was measured on MiniGrid
 # 3x3 only; that figure is used for the MiniGrid n=6 preset as well.
@@ -328,6 +346,95 @@ def bench_gymnasium(num_envs: int, num_steps: int, reps: int) -> dict[str, Any]:
             "steps_per_s": statistics.median(c / t for c, t in zip(counts, times, strict=True))}
 
 
+def _library_steps(env_id: str) -> tuple[Any, Callable, Callable, Callable, Callable]:
+    """``(adapter, our_init, our_step, their_init, their_step)`` for one env each: ``init(key)``,
+    ``step(state, u16, key)`` with the action the ``u16``-th fraction of the legal ones."""
+    adapter = make(env_id)
+    auto = AutoReset(adapter)
+    lib = env_id.split(":")[0]
+    pick = lambda mask, u16: _pick_legal(mask[None], u16[None], 0)[0]
+    our_step = lambda s, u16, key: auto.step(s, pick(s.legal_action_mask, u16), key)
+    all_legal = jnp.ones((adapter.num_actions,), jnp.bool_)
+    if lib == "pgx":
+        from pgx.experimental import auto_reset
+
+        raw = adapter.env
+        stepped = auto_reset(raw.step, raw.init)
+        return (adapter, adapter.reset, our_step, raw.init,
+                lambda s, u16, key: stepped(s, pick(s.legal_action_mask, u16), key))
+    if lib == "gymnax":
+        raw, params = adapter.env, adapter.params
+        return (adapter, adapter.reset, our_step, lambda key: raw.reset(key, params)[1],
+                lambda s, u16, key: raw.step(key, s, pick(all_legal, u16), params)[1])
+    raw = adapter.env  # navix: the Timestep is the state
+
+    def navix_step(ts, u16, key):
+        with jax.numpy_rank_promotion("allow"):
+            return raw.step(ts, pick(all_legal, u16))
+
+    def navix_init(key):
+        with jax.numpy_rank_promotion("allow"):
+            return raw.reset(key)
+
+    return adapter, adapter.reset, our_step, navix_init, navix_step
+
+
+def _scan_program(init: Callable, step: Callable, num_envs: int) -> tuple[Callable, Any]:
+    """A jitted ``run(states, u16 [T, N], key) -> states``: ``T`` vmapped steps of ``N`` envs."""
+    vstep = jax.vmap(step)
+
+    def run(states, u16, key):
+        def body(states, xs):
+            u, k = xs
+            return vstep(states, u, jax.random.split(k, num_envs)), None
+
+        return jax.lax.scan(body, states, (u16, jax.random.split(key, u16.shape[0])))[0]
+
+    states = jax.jit(jax.vmap(init))(jax.random.split(jax.random.PRNGKey(0), num_envs))
+    return jax.jit(run), states
+
+
+def bench_library(env_id: str, num_envs: int, num_steps: int, reps: int) -> list[dict[str, Any]]:
+    """Two rows: the adapter of ``env_id`` and its library's own step, timed alike (module doc)."""
+    adapter, our_init, our_step, their_init, their_step = _library_steps(env_id)
+    lib = env_id.split(":")[0]
+    rng = np.random.default_rng(0)
+    draws = [jnp.asarray(rng.integers(0, 2**16, (num_steps, num_envs), dtype=np.uint16))
+             for _ in range(reps + 1)]
+    rows = []
+    for impl, init, step in (("offzero adapter (AutoReset)", our_init, our_step),
+                             (f"{lib} own step ({_OWN_RESET[lib]})", their_init, their_step)):
+        run, states = _scan_program(init, step, num_envs)
+        key = jax.random.PRNGKey(1)
+        t0 = time.perf_counter()
+        compiled = run.lower(states, draws[0], key).compile()
+        compile_s = time.perf_counter() - t0
+        states = jax.block_until_ready(compiled(states, draws[0], key))  # warm-up
+        times = []
+        for r in range(reps):
+            t0 = time.perf_counter()
+            states = jax.block_until_ready(compiled(states, draws[r + 1], jax.random.PRNGKey(2 + r)))
+            times.append(time.perf_counter() - t0)
+        count = num_envs * num_steps
+        rows.append({"impl": impl, "env": env_id, "num_envs": num_envs, "num_steps": num_steps,
+                     "reps": reps, "compile_s": compile_s, "median_s": statistics.median(times),
+                     "env_steps": count, "devices": 1,
+                     "steps_per_s": statistics.median(count / t for t in times)})
+    return rows
+
+
+_OWN_RESET = {"pgx": "pgx.experimental.auto_reset", "gymnax": "env.step auto-resets",
+              "navix": "env.step auto-resets"}
+
+
+def _library_env_list(arg: str | None) -> list[str]:
+    from offzero.envs.adapters import installed
+
+    if arg is None:
+        return [e for e in LIBRARY_ENVS if installed(e.split(":")[0])]
+    return [] if arg == "none" else [e for e in arg.split(",") if e]
+
+
 def _machine() -> dict[str, Any]:
     return {"jax": jax.__version__, "device": str(jax.devices()[0].device_kind),
             "backend": jax.default_backend(), "cpu_count": os.cpu_count(),
@@ -341,12 +448,12 @@ def _peak_rss_mb() -> float:
 
 
 def _table(rows: list[dict[str, Any]]) -> str:
-    head = f"{'env':<10} {'impl':<48} {'N':>6} {'steps/s':>14} {'median s':>9} {'compile s':>9}"
+    head = f"{'env':<24} {'impl':<48} {'N':>6} {'steps/s':>14} {'median s':>9} {'compile s':>9}"
     if not rows:
         return head
     lines = [head, "-" * len(head)]
     for r in rows:
-        lines.append(f"{r['env']:<10} {r['impl']:<48} {r['num_envs']:>6} "
+        lines.append(f"{r['env']:<24} {r['impl']:<48} {r['num_envs']:>6} "
                      f"{r['steps_per_s']:>14,.0f} {r['median_s']:>9.3f} {r['compile_s']:>9.2f}")
     return "\n".join(lines)
 
@@ -375,6 +482,9 @@ def cmd_envs(args: argparse.Namespace) -> None:
         cases += [("cartpole", "pool", -1, ndev), ("minigrid", "pool", 0, ndev),
                   ("tictactoe", "pool", 0, ndev)]
     rows = []
+    library_envs = _library_env_list(args.library_envs)
+    if args.skip_native:
+        cases = []
     print(_table([]))
     for n in sizes:
         for name, reset_mode, axis, devices in cases:
@@ -382,24 +492,36 @@ def cmd_envs(args: argparse.Namespace) -> None:
                 continue
             rows.append(bench_jax(name, n, steps, args.reps, reset_mode, axis, devices))
             print(_table(rows[-1:]).splitlines()[-1], flush=True)
-        rows.append(bench_gymnasium(n, steps, args.reps))
-        print(_table(rows[-1:]).splitlines()[-1], flush=True)
+        if not args.skip_native:
+            rows.append(bench_gymnasium(n, steps, args.reps))
+            print(_table(rows[-1:]).splitlines()[-1], flush=True)
+        for env_id in library_envs:
+            for row in bench_library(env_id, n, steps, args.reps):
+                rows.append(row)
+                print(_table([row]).splitlines()[-1], flush=True)
     print()
     print(_table(rows))
     rate = {(r["impl"], r["env"], r["num_envs"]): r["steps_per_s"] for r in rows}
-    gym_impl = next(r["impl"] for r in rows if r["impl"].startswith("gymnasium"))
+    gym_impl = next((r["impl"] for r in rows if r["impl"].startswith("gymnasium")), None)
     summary = {}
     for n in sizes:
         for impl in sorted({r["impl"] for r in rows if r["impl"].startswith("jax")}):
             if (impl, "cartpole", n) in rate:
                 summary[f"cartpole {impl} / gymnasium, N={n}"] = (
                     rate[(impl, "cartpole", n)] / rate[(gym_impl, "cartpole", n)])
+        for env_id in library_envs:
+            ours, theirs = [r["steps_per_s"] for r in rows
+                            if r["env"] == env_id and r["num_envs"] == n]
+            summary[f"{env_id} offzero adapter / {env_id.split(':')[0]} own step, N={n}"] = (
+                ours / theirs)
     print("\n" + "\n".join(f"{k}: {v:.2f}x" for k, v in summary.items()))
     _merge_json(args.out, "envs", {
         "command": " ".join(["python"] + sys.argv), "machine": _machine(), "num_steps": steps,
         "host_devices": ndev,
         "counting": "env steps = moves applied to live envs (reset-only steps excluded); "
-                    "tictactoe = agent random-legal move + expert reply, both counted",
+                    "tictactoe = agent random-legal move + expert reply, both counted; library "
+                    "envs (adapter vs the library's own step): N * steps, resets included",
+        "library_envs": library_envs,
         "results": rows, "summary": summary,
     })
     print(f"wrote {args.out} (key 'envs')")
