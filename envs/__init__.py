@@ -1,8 +1,10 @@
 """JAX-native environments for offzero (importable as ``offzero.envs``).
 
-``make(name, **kwargs)`` builds "cartpole", "minigrid" (``n``) or "tictactoe"; every env follows
-the contract of ``core`` (``reset(key) -> State``, ``step(state, action) -> State``) and passes
-``check_env``. The gymnasium ids ``offzero/CartPole-v1``, ``offzero/MiniGrid-v0`` and
+``make(name, **kwargs)`` builds "cartpole", "minigrid" (``n``) or "tictactoe", or a library env
+"pgx:<id>", "gymnax:<id>", "navix:<id>" (``offzero.envs.adapters``, the library an optional
+extra); every env follows the contract of ``core`` (``reset(key) -> State``,
+``step(state, action) -> State``) and passes ``check_env``. ``kply`` is a k-ply search opponent
+of any env. The gymnasium ids ``offzero/CartPole-v1``, ``offzero/MiniGrid-v0`` and
 ``offzero/TicTacToe-v0`` are registered on explicit use: ``import offzero.envs.gym`` (or
 ``offzero.envs.register_envs()``), or name the module in the id,
 ``gymnasium.make("offzero.envs.gym:offzero/CartPole-v1")``. Names are imported lazily, so

@@ -131,7 +131,8 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--quick", action="store_true",
                        help="cartpole only, seeds 1,4, 60 train steps per call, 3 timed calls")
     train.add_argument("--seeds", default=None, help="seed counts, comma list (1,4,10,32)")
-    train.add_argument("--games", default=None, help="comma list of cartpole,minigrid,tictactoe")
+    train.add_argument("--games", default=None,
+                       help="comma list of cartpole,minigrid,tictactoe or library envs (pgx:<id>, ...)")
     train.add_argument("--variants", default="muzero,m0offv", help="comma list of variants")
     train.add_argument("--num-envs", default=None,
                        help="parallel self-play games per seed, comma list (default: preset)")
@@ -644,7 +645,8 @@ def bench_train(game: str, variant: str, seeds: int, eval_every: int, calls: int
         "env_steps_per_s_per_seed": statistics.median(
             e / w for e, w in zip(env_steps, times, strict=True)) / seeds,
         "wall_s_per_1k_train_steps": 1000.0 / per_seed,
-        "vs_muzero_general": seeds * per_seed / MUZERO_GENERAL_TRAIN_STEPS_PER_S[game],
+        "vs_muzero_general": (seeds * per_seed / MUZERO_GENERAL_TRAIN_STEPS_PER_S[game]
+                              if game in MUZERO_GENERAL_TRAIN_STEPS_PER_S else None),
     }
 
 
@@ -671,9 +673,13 @@ def cmd_train(args: argparse.Namespace) -> None:
     seeds_list = _int_list(args.seeds) if args.seeds else ([1, 4] if args.quick else [1, 4, 10, 32])
     eval_every = args.eval_every or (60 if args.quick else 300)
     calls = args.calls or (3 if args.quick else 5)
-    for g in games:
-        if g not in MUZERO_GENERAL_TRAIN_STEPS_PER_S:
-            raise SystemExit(f"unknown game {g!r}; allowed: cartpole, minigrid, tictactoe")
+    from offzero.config import ConfigError, check_env_name
+
+    for g in games:  # the paper's games, or library envs (pgx:connect_four, ...)
+        try:
+            check_env_name(g)
+        except ConfigError as err:
+            raise SystemExit(f"error: {err}") from None
     machine = _machine()
     rows, rss, summary = [], {}, {}
     print(_train_table([]).splitlines()[0])
@@ -852,13 +858,14 @@ def cmd_pool(args: argparse.Namespace) -> None:
             "one_seed_median": m1, "ten_seeds_median_per_seed": m10,
             "ten_seeds_aggregate": 10 * m10, "seeds_cost_ratio": m1 / m10,
             "seeds_cost_ratio_range": [min(one) / max(ten), max(one) / min(ten)],
-            "vs_muzero_general": 10 * m10 / MUZERO_GENERAL_TRAIN_STEPS_PER_S[env],
+            "vs_muzero_general": (10 * m10 / MUZERO_GENERAL_TRAIN_STEPS_PER_S[env]
+                                  if env in MUZERO_GENERAL_TRAIN_STEPS_PER_S else None),
         })
         r = rows[-1]
         print(f"{game:<10} {variant:<7} 1 seed {m1:7.1f} steps/s ({len(one)} reps)  10 seeds "
               f"{10 * m10:7.1f} aggregate ({len(ten)} reps)  10-vs-1 cost {r['seeds_cost_ratio']:.2f} "
               f"(reps {r['seeds_cost_ratio_range'][0]:.2f}-{r['seeds_cost_ratio_range'][1]:.2f})  "
-              f"{r['vs_muzero_general']:.0f}x muzero-general")
+              + (f"{r['vs_muzero_general']:.0f}x muzero-general" if r["vs_muzero_general"] else ""))
     _merge_json(args.out, "pool", {"command": " ".join(["python"] + sys.argv),
                                    "files": args.files, "rows": rows})
     print(f"wrote {args.out} (key 'pool')")
