@@ -6,10 +6,10 @@ from pathlib import Path
 
 import pytest
 
-SPEC = importlib.util.spec_from_file_location(
+_FOUND = importlib.util.spec_from_file_location(
     "parity", Path(__file__).parents[1] / "experiments" / "parity.py")
-parity = importlib.util.module_from_spec(SPEC)
-SPEC.loader.exec_module(parity)
+parity = importlib.util.module_from_spec(_FOUND)
+_FOUND.loader.exec_module(parity)
 
 
 def _need(lib):
