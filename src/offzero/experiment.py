@@ -156,39 +156,9 @@ def run_experiment(
     should then be true if any of them uses the simulated targets). Returns the summary.
     """
     start = time.perf_counter()
-    trainer = make_train(cfg)
-    runs = instances(cfg, variants)
-    keys, weights, decay = entry_arrays(runs)
-    sharding = run_sharding(cfg, len(runs))
-    if sharding is None:
-        init = jax.jit(jax.vmap(trainer.init))
-    else:  # every process builds only its own entries
-        keys, weights, decay = put_global((keys, weights, decay), sharding)
-        init = jax.jit(jax.vmap(trainer.init), out_shardings=sharding)
-    # Start-up: the training loop only needs the state's shapes, so it is traced from them and
-    # compiled on a second thread (XLA releases the GIL) while this one builds the state. The
-    # initial state is computed once, so its program skips LLVM's costly optimisations.
-    abstract = jax.eval_shape(init, keys, weights, decay)
-    if sharding is not None:
-        abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding),
-                                abstract)
-    lowered_run = per_entry(trainer.run, sharding).lower(abstract)
-    with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="compile") as pool:
-        compiling = pool.submit(lowered_run.compile)
-        state = init.lower(keys, weights, decay).compile(INIT_COMPILER_OPTIONS)(
-            keys, weights, decay)
-        run = compiling.result()
-    release_memory()
+    trainer, runs, keys, sharding, state, run = _start_up(cfg, variants)
     checkpoints = Checkpoints(out_dir)
-    call, rows = 0, []
-    if resume:
-        _check_same_config(cfg, out_dir)
-        call, state = checkpoints.restore(state)
-        if sharding is not None:
-            state = put_global(state, sharding)
-        rows = [r for r in _read_rows(out_dir / "metrics.csv") if int(r["eval_index"]) < call]
-    elif is_primary():
-        (out_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2))
+    call, state, rows = _begin(cfg, out_dir, checkpoints, state, sharding, resume)
     # No buffer donation: the state of the last completed call must survive a Ctrl-C mid-call.
     # The evaluation programs are compiled while the first call trains (dispatch is
     # asynchronous), so training starts as soon as its program exists. After each compilation
@@ -202,18 +172,7 @@ def run_experiment(
                                         if is_primary() else contextlib.nullcontext()) as fh:
         if progress is not None and is_primary():  # training starts with the next call
             progress(dict(compiled=True, compile_s=compile_s))
-        writer = None
-
-        def write(new_rows):
-            nonlocal writer
-            if fh is None:
-                return
-            if writer is None:
-                writer = csv.DictWriter(fh, fieldnames=list(new_rows[0]))
-                writer.writeheader()
-            writer.writerows(new_rows)
-            fh.flush()
-
+        write = _CsvRows(fh).write
         if rows:
             write(rows)
         try:
@@ -254,6 +213,69 @@ def run_experiment(
     if is_primary():
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+class _CsvRows:
+    """Appends metrics rows to the open ``metrics.csv`` (flushed each time), the header with the
+    first rows; ``fh=None`` (a process other than 0) writes nothing."""
+
+    def __init__(self, fh):
+        self.fh, self.writer = fh, None
+
+    def write(self, rows: list[dict]) -> None:
+        if self.fh is None:
+            return
+        if self.writer is None:
+            self.writer = csv.DictWriter(self.fh, fieldnames=list(rows[0]))
+            self.writer.writeheader()
+        self.writer.writerows(rows)
+        self.fh.flush()
+
+
+def _start_up(cfg: Config, variants: list[str] | None):
+    """``(trainer, runs, keys, sharding, state, run)``: the run's entries, their initial state
+    and the compiled training call.
+
+    The training loop only needs the state's shapes, so it is traced from them and compiled on
+    a second thread (XLA releases the GIL) while this one builds the state. The initial state
+    is computed once, so its program skips LLVM's costly optimisations.
+    """
+    trainer = make_train(cfg)
+    runs = instances(cfg, variants)
+    keys, weights, decay = entry_arrays(runs)
+    sharding = run_sharding(cfg, len(runs))
+    if sharding is None:
+        init = jax.jit(jax.vmap(trainer.init))
+    else:  # every process builds only its own entries
+        keys, weights, decay = put_global((keys, weights, decay), sharding)
+        init = jax.jit(jax.vmap(trainer.init), out_shardings=sharding)
+    abstract = jax.eval_shape(init, keys, weights, decay)
+    if sharding is not None:
+        abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding),
+                                abstract)
+    lowered_run = per_entry(trainer.run, sharding).lower(abstract)
+    with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="compile") as pool:
+        compiling = pool.submit(lowered_run.compile)
+        state = init.lower(keys, weights, decay).compile(INIT_COMPILER_OPTIONS)(
+            keys, weights, decay)
+        run = compiling.result()
+    release_memory()
+    return trainer, runs, keys, sharding, state, run
+
+
+def _begin(cfg: Config, out_dir: Path, checkpoints, state, sharding, resume: bool):
+    """``(call, state, rows)`` to start from: the newest checkpoint and the metrics rows before
+    it (``resume``), else call 0 after writing ``config.json``."""
+    if not resume:
+        if is_primary():
+            (out_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2))
+        return 0, state, []
+    _check_same_config(cfg, out_dir)
+    call, state = checkpoints.restore(state)
+    if sharding is not None:
+        state = put_global(state, sharding)
+    rows = [r for r in _read_rows(out_dir / "metrics.csv") if int(r["eval_index"]) < call]
+    return call, state, rows
 
 
 def per_entry(fn: Callable, sharding: jax.sharding.NamedSharding | None, **jit_kwargs) -> Callable:
