@@ -21,8 +21,8 @@ SWEEP_KEYS = {"out": "runs/sweep", "envs": "minigrid", "ns": "6",
               # a sweep over several processes/hosts, as run.py (README "Several hosts")
               "coordinator": "", "num_processes": 1, "process_id": 0}
 SWEEP_HELP = {
-    "out": "root directory; each (env, n) cell is written to OUT/<env>-<n>",
-    "envs": "comma-separated games: cartpole, minigrid, tictactoe",
+    "out": "root directory; each (env, n) cell is written to OUT/<env>-<n> (':' written '-')",
+    "envs": "comma-separated: cartpole, minigrid, tictactoe, pgx:<id>, gymnax:<id>, navix:<id>",
     "ns": "comma-separated MiniGrid sizes (ignored for the other games)",
     "variants": "comma-separated variants, vmapped in one program per cell "
                 "(decay_vp is dropped outside cartpole)",
@@ -44,7 +44,7 @@ def main(argv: list[str]) -> int:
     if any(a in ("-h", "--help", "help") for a in argv):
         print(_help())
         return 0
-    from offzero.config import ConfigError
+    from offzero.config import ConfigError, game_of
     from offzero.overrides import convert_value, parse_overrides
 
     sweep = dict(SWEEP_KEYS)
@@ -62,7 +62,7 @@ def main(argv: list[str]) -> int:
             for n in ns:
                 extra = [f"env={env}"] + ([f"n={n}"] if n is not None else [])
                 variants = sweep["variants"].split(",")
-                if "decay_vp" in variants and env != "cartpole":
+                if "decay_vp" in variants and game_of(env) != "cartpole":
                     variants = [v for v in variants if v != "decay_vp"]
                 # resolve() validates each variant for this env
                 for v in variants:
@@ -88,6 +88,15 @@ def main(argv: list[str]) -> int:
                               [cfg.seeds * len(variants) for cfg, variants in cells],
                               sweep["num_processes"])
         initialize(sweep["coordinator"], sweep["num_processes"], sweep["process_id"])
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    try:  # library envs are made once here, so that a bad id is answered before any cell exists
+        from offzero.train import env_from_config
+
+        for cfg, _ in cells:
+            if ":" in cfg.env:
+                env_from_config(cfg)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -128,7 +137,9 @@ def main(argv: list[str]) -> int:
 
 
 def _cell_dir(root: Path, cfg) -> Path:
-    return root / f"{cfg.env}-{cfg.n if cfg.env == 'minigrid' else 0}"
+    from offzero.config import env_slug
+
+    return root / f"{env_slug(cfg.env)}-{cfg.n if cfg.env == 'minigrid' else 0}"
 
 
 def _check_cells(root: Path, cells: list) -> None:
