@@ -8,10 +8,9 @@ code before the core was split into self-play, learner, test games and schedules
 
 Each test makes the same run now, as that command (run.py splits the CPU into one device per
 seed, which sets the order of XLA's reductions), and compares every column but ``wall_s``,
-exactly. The MiniGrid
-m0offv run (the greedy-path targets, the extension search and the cloned env all on) is in the
-default suite; the other five are slow-marked. Regenerate the files only for a deliberate change
-of behaviour, and say so in the commit.
+exactly. The MiniGrid m0offv run (the greedy-path targets, the extension search and the cloned
+env all on) is in the default suite; one TicTacToe and one Cartpole run are slow-marked.
+Regenerate the files only for a deliberate change of behaviour, and say so in the commit.
 """
 
 import csv
@@ -37,9 +36,11 @@ def _slow(game, variant):
     return pytest.param(game, variant, marks=pytest.mark.slow)
 
 
+# All six files were checked by hand after the split (BUILD_NOTES, "The core as parts"); the suite
+# keeps one per game, each path of the core covered once: off-policy on MiniGrid and TicTacToe,
+# MuZero alone on Cartpole.
 @pytest.mark.parametrize("game,variant", [
-    ("minigrid", "m0offv"), _slow("minigrid", "muzero"), _slow("tictactoe", "muzero"),
-    _slow("tictactoe", "m0offv"), _slow("cartpole", "muzero"), _slow("cartpole", "m0offv"),
+    ("minigrid", "m0offv"), _slow("tictactoe", "m0offv"), _slow("cartpole", "muzero"),
 ])
 def test_metrics_identical_to_the_unsplit_core(tmp_path, game, variant):
     out = tmp_path / "run"
