@@ -13,8 +13,7 @@ of any env. The gymnasium ids ``offzero/CartPole-v1``, ``offzero/MiniGrid-v0`` a
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from offzero.lazy import lazy_names
 
 _API = {
     "Cartpole": "offzero.envs.cartpole",
@@ -36,15 +35,4 @@ _API = {
 }
 
 __all__ = sorted(_API)
-
-
-def __getattr__(name: str) -> Any:
-    if name not in _API:
-        raise AttributeError(f"module 'offzero.envs' has no attribute {name!r}")
-    value = getattr(importlib.import_module(_API[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_API))
+__getattr__, __dir__ = lazy_names("offzero.envs", globals(), _API)

@@ -6,8 +6,7 @@ loads only jax, chex and mctx, and ``offzero.make_train`` loads the rest on firs
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from offzero.lazy import lazy_names
 
 __version__ = "0.1.0"
 
@@ -32,15 +31,4 @@ _API = {
 }
 
 __all__ = sorted(_API)
-
-
-def __getattr__(name: str) -> Any:
-    if name not in _API:
-        raise AttributeError(f"module 'offzero' has no attribute {name!r}")
-    value = getattr(importlib.import_module(_API[name]), name)
-    globals()[name] = value  # later lookups skip this hook
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_API))
+__getattr__, __dir__ = lazy_names("offzero", globals(), _API)
