@@ -344,8 +344,8 @@ def per_entry(fn: Callable, sharding: jax.sharding.NamedSharding | None, **jit_k
     ``shard_map``, so the program has no communication at all. Plain ``jit`` of sharded inputs
     would leave the partitioning to XLA, which turns the "is any entry still running" test of
     every vmapped ``while_loop`` (mctx's tree walks, the test games) into an all-reduce across
-    devices at every iteration: the devices then run in lock-step (measured in BUILD_NOTES,
-    session 4: 2 processes took 3.5x the time of 1 process before this change).
+    devices at every iteration: the devices then run in lock-step (docs/performance.md, "One
+    single-threaded device per core": 2 processes took 3.5x the time of 1 process that way).
     """
     batched = jax.vmap(fn)
     if sharding is not None:

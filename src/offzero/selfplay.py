@@ -113,10 +113,10 @@ def make_self_play(cfg: Config, env: Any, net: Network, policy: SearchPolicy) ->
             action, nxt.reward, root_value(out.search_tree), out.action_weights,
             state.current_player, state.legal_action_mask, sim,
         )
-        buf = replay.finish(buf, ts.slots, nxt.step_count, nxt.observation, nxt.current_player,
-                            nxt.legal_action_mask, nxt.done, **finish)
-        fresh = v_reset(jax.random.split(k_reset, E))
         done = nxt.done
+        buf = replay.finish(buf, ts.slots, nxt.step_count, nxt.observation, nxt.current_player,
+                            nxt.legal_action_mask, done, **finish)
+        fresh = v_reset(jax.random.split(k_reset, E))
         env_state = jax.tree.map(
             lambda f, s: jnp.where(done.reshape((E,) + (1,) * (s.ndim - 1)), f, s), fresh, nxt)
         buf, new_slots = replay.allocate(buf, done)
