@@ -409,7 +409,8 @@ def release_memory() -> None:
     """Returns freed heap to the OS (glibc ``malloc_trim``; a no-op elsewhere).
 
     XLA's compiler frees several hundred MB after compiling the loop, but glibc keeps it mapped;
-    trimming once after compilation lowers the run's resident memory (measured in BUILD_NOTES).
+    trimming once after compilation lowers the run's resident memory (docs/performance.md,
+    "Start-up and memory").
     """
     try:
         ctypes.CDLL("libc.so.6").malloc_trim(0)
