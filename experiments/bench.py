@@ -757,7 +757,7 @@ def bench_run(game: str, seeds: int, steps: int | None, extra: list[str],
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, RUN_PY, f"env={game}", f"seeds={seeds}",
                *([f"steps={steps}"] if steps else []), f"out={os.path.join(tmp, 'run')}", *extra]
-        env = dict(os.environ, JAX_COMPILATION_CACHE_DIR="")  # no warm cache from earlier runs
+        env = dict(os.environ, OFFZERO_COMPILE_CACHE="off")  # no warm cache from earlier runs
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                 env=env)

@@ -15,91 +15,57 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
+from dataclasses import dataclass
 
-# Typed defaults; None: the run's own value (from its config.json).
-EVAL_KEYS = {"eval_episodes": None, "eval_noise": None, "eval_seed": 0, "same_keys": False,
-             "out": ""}
-TYPES = {"eval_episodes": 1, "eval_noise": True}
-EVAL_HELP = {
-    "eval_episodes": "test games per seed (and variant); default: the run's",
-    "eval_noise": "root Dirichlet noise in the test games (muzero-general adds it too); "
-                  "default: the run's",
-    "eval_seed": "which set of test-game keys (any integer; 0 by default)",
-    "same_keys": "use the keys of the run's own evaluation at that checkpoint instead (with the "
-                 "run's eval_episodes and eval_noise this reproduces its last metrics rows)",
-    "out": "also write the figures as JSON to this file (never overwritten)",
-}
+from offzero.cli import COMPILE_CACHE_HELP, guarded, help_text, wants_help
+from offzero.config import key
+
+
+@dataclass(frozen=True)
+class EvalKeys:
+    """evaluate.py's keys; ``None``: the run's own value (from its config.json)."""
+
+    eval_episodes: int | None = key(None, "test games per seed (and variant); unset: the run's",
+                                    group="evaluate", ge=1, units="games")
+    eval_noise: bool | None = key(None, "root Dirichlet noise in the test games (muzero-general "
+                                  "adds it too); unset: the run's", group="evaluate")
+    eval_seed: int = key(0, "which set of test-game keys (any integer)", group="evaluate")
+    same_keys: bool = key(False, "use the keys of the run's own evaluation at that checkpoint "
+                          "instead (with the run's eval_episodes and eval_noise this reproduces "
+                          "its last metrics rows)", group="evaluate")
+    out: str = key("", "also write the figures as JSON to this file (never overwritten)",
+                   group="evaluate")
+    compile_cache: str = key("", COMPILE_CACHE_HELP, group="evaluate")
+
+
 # Test-game keys: fold_in(seed key, EVAL_KEY_OFFSET + eval_seed), apart from the run's own
 # evaluation keys (offzero.experiment.evaluation_keys) unless same_keys=true.
 EVAL_KEY_OFFSET = 1_000_000
 
 
-def _help() -> str:
-    lines = [__doc__.strip(), "", "keys (default):"]
-    for key, meaning in EVAL_HELP.items():
-        default = "run's" if EVAL_KEYS[key] is None else str(EVAL_KEYS[key]) or "-"
-        lines.append(f"  {key:<14} {default:<6} {meaning}")
-    return "\n".join(lines)
-
-
 def main(argv: list[str]) -> int:
-    if any(a in ("-h", "--help", "help") for a in argv):
-        print(_help())
+    if wants_help(argv):
+        print(help_text(__doc__, EvalKeys))
         return 0
-    if not argv or "=" in argv[0]:
-        print("error: the first argument is the run directory (see --help)", file=sys.stderr)
-        return 2
-    from offzero.config import ConfigError
-    from offzero.experiment import run_variants, saved_run_config
-    from offzero.overrides import convert_value
+    return guarded(lambda: _main(argv))
 
-    run_dir, opts = Path(argv[0]), dict(EVAL_KEYS)
-    try:
-        for arg in argv[1:]:
-            key, sep, value = arg.partition("=")
-            if not sep:
-                raise ConfigError(f"'{arg}' has no value; write key=value (keys: see --help)")
-            if key not in EVAL_KEYS:
-                raise ConfigError(f"unknown key {key!r}; allowed: {', '.join(EVAL_KEYS)}")
-            opts[key] = convert_value(key, value, TYPES.get(key, EVAL_KEYS[key]))
-        if opts["eval_episodes"] is not None and opts["eval_episodes"] < 1:
-            raise ConfigError(f"eval_episodes={opts['eval_episodes']} is out of range (>= 1)")
-        if opts["out"] and Path(opts["out"]).exists():
-            raise ConfigError(f"out={opts['out']} already exists; it is never overwritten")
-        if not (run_dir / "config.json").exists() or not (run_dir / "checkpoints").exists():
-            raise ConfigError(f"{run_dir} is not a run directory with checkpoints "
-                              "(it needs config.json and checkpoints/)")
-        cfg = saved_run_config(run_dir, **{k: opts[k] for k in TYPES if opts[k] is not None})
-        variants = run_variants(run_dir)
-    except (ConfigError, ValueError, TypeError, OSError, KeyError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
 
-    from offzero.distributed import configure_cpu_devices
+def _main(argv: list[str]) -> int:
+    from offzero.cli import open_run
 
-    try:
-        configure_cpu_devices(cfg.cpu_devices, [cfg.seeds * len(variants)], 1)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-
+    run_dir, opts, cfg, variants = open_run(argv, EvalKeys, lambda o: {
+        k: getattr(o, k) for k in ("eval_episodes", "eval_noise") if getattr(o, k) is not None})
     import jax
     import numpy as np
 
-    from offzero.checkpoint import CheckpointError
     from offzero.distributed import put_global
     from offzero.experiment import evaluation_keys, per_entry, restore_newest
 
-    try:
-        trainer, runs, keys, call, state, sharding = restore_newest(cfg, run_dir, variants)
-    except CheckpointError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    if opts["same_keys"]:
+    trainer, runs, keys, call, state, sharding = restore_newest(cfg, run_dir, variants)
+    if opts.same_keys:
         test_keys = evaluation_keys(keys, call - 1)
     else:
-        test_keys = jax.vmap(lambda k: jax.random.fold_in(k, EVAL_KEY_OFFSET + opts["eval_seed"]))(
+        test_keys = jax.vmap(lambda k: jax.random.fold_in(k, EVAL_KEY_OFFSET + opts.eval_seed))(
             keys)
     if sharding is not None:
         test_keys = put_global(test_keys, sharding)
@@ -107,8 +73,8 @@ def main(argv: list[str]) -> int:
 
     steps = np.asarray(state.train_step)
     report = {"run_dir": str(run_dir), "checkpoint": call, "eval_episodes": cfg.eval_episodes,
-              "eval_noise": cfg.eval_noise, "eval_seed": opts["eval_seed"],
-              "same_keys": opts["same_keys"], "variants": {}}
+              "eval_noise": cfg.eval_noise, "eval_seed": opts.eval_seed,
+              "same_keys": opts.same_keys, "variants": {}}
     print(f"{run_dir}: checkpoint {call}, train steps {int(steps.min())}-{int(steps.max())}, "
           f"{cfg.eval_episodes} test games per seed, eval_noise={cfg.eval_noise}")
     for variant in variants:
@@ -120,8 +86,8 @@ def main(argv: list[str]) -> int:
         report["variants"][variant] = row
         figures = "  ".join(f"{name} {row[name]['mean']:.3f}" for name in results)
         print(f"  {variant:<9} {len(idx)} seeds  {figures}")
-    if opts["out"]:
-        with open(opts["out"], "x") as fh:  # "x": never over an existing file
+    if opts.out:
+        with open(opts.out, "x") as fh:  # "x": never over an existing file
             json.dump(report, fh, indent=2)
     return 0
 

@@ -8,110 +8,68 @@ value for the chosen game. Runner keys: ``out=DIR`` (default ``runs/<env>-<n>-<v
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
-import time
+from dataclasses import dataclass
 from pathlib import Path
 
-RUNNER_KEYS = {"out": "", "print_config": False, "resume": False,
-               "coordinator": "", "num_processes": 1, "process_id": 0}
-RUNNER_HELP = {
-    "out": "run directory (default runs/<env>-<n>-<variant>-<timestamp>); another run's is "
-           "never overwritten",
-    "print_config": "print the resolved config as JSON and exit",
-    "resume": "continue the run in out= from its newest checkpoint (same config; one with "
-              "none is started again)",
-    "coordinator": "host:port of process 0 for a run over several processes/hosts (README)",
-    "num_processes": "processes in that run (each runs this command with its process_id)",
-    "process_id": "this process's index, 0..num_processes-1 (0 writes the files)",
-}
+from offzero.cli import ClusterKeys, guarded, help_text, wants_help
+from offzero.config import Config, key
 
 
-def _help() -> str:
-    import inspect
+@dataclass(frozen=True)
+class RunKeys:
+    """run.py's own keys (every other key is a Config key)."""
 
-    from offzero.config import Config
-
-    source = inspect.getsource(Config).splitlines()
-    comments = {}
-    for line in source:
-        stripped = line.strip()
-        if ":" in stripped and "#" in stripped and not stripped.startswith("#"):
-            comments[stripped.split(":")[0]] = stripped.split("#", 1)[1].strip()
-    lines = [__doc__.strip(), "", "keys (default; 'preset' = the paper's value for the game):"]
-    for f in dataclasses.fields(Config):
-        if f.name.startswith("_"):
-            continue
-        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
-        default = "preset" if default is None else default
-        lines.append(f"  {f.name:<24} {str(default):<14} {comments.get(f.name, '')}")
-    for key, meaning in RUNNER_HELP.items():
-        lines.append(f"  {key:<24} {str(RUNNER_KEYS[key]) or '-':<14} {meaning}")
-    return "\n".join(lines)
+    out: str = key("", "run directory (default runs/<env>-<n>-<variant>-<timestamp>); another "
+                   "run's is never overwritten", group="runner")
+    print_config: bool = key(False, "print the resolved config as JSON and exit", group="runner")
+    resume: bool = key(False, "continue the run in out= from its newest checkpoint (same config; "
+                       "one with none is started again)", group="runner")
 
 
 def main(argv: list[str]) -> int:
-    if any(a in ("-h", "--help", "help") for a in argv):
-        print(_help())
+    if wants_help(argv):
+        print(help_text(__doc__, Config, RunKeys, ClusterKeys, preset_note=True))
         return 0
-    from offzero.config import ConfigError
-    from offzero.overrides import config_to_dict, parse_overrides
+    return guarded(lambda: _main(argv), again=" with resume=true")
 
-    try:
-        cfg, extras = parse_overrides(argv, RUNNER_KEYS)
-    except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    if extras["print_config"]:
+
+def _main(argv: list[str]) -> int:
+    from offzero.cli import default_run_dir, parse, run_name, setup_devices
+    from offzero.config import ConfigError, config_to_dict
+
+    cfg, keys, cluster = parse(argv, RunKeys, ClusterKeys)
+    if keys.print_config:
         print(json.dumps(config_to_dict(cfg), indent=2))
         return 0
-    if extras["coordinator"] and not extras["out"]:
-        print("error: a run over several processes needs out=<shared run directory>",
-              file=sys.stderr)
-        return 2
-    from offzero.config import env_slug
+    if cluster.coordinator and not keys.out:
+        raise ConfigError("a run over several processes needs out=<shared run directory>")
+    if keys.resume and not keys.out:
+        raise ConfigError("resume=true needs out=<run directory>")
+    name = run_name(cfg)
+    out = Path(keys.out) if keys.out else default_run_dir(cfg)
+    from offzero.rundir import check_not_in_use
 
-    name = f"{env_slug(cfg.env)}-{cfg.n if cfg.env == 'minigrid' else 0}-{cfg.variant}"
-    out = Path(extras["out"] or f"runs/{name}-{time.strftime('%Y%m%d-%H%M%S')}")
-    if extras["resume"] and not extras["out"]:
-        print("error: resume=true needs out=<run directory>", file=sys.stderr)
-        return 2
-    from offzero.rundir import RunDirError, check_not_in_use
+    check_not_in_use(out)  # a directory in use is refused before JAX loads (again under the lock)
+    setup_devices(cfg.cpu_devices, [cfg.seeds], cluster)
+    if ":" in cfg.env:  # a library env is made once here: a bad id is answered before out= exists
+        from offzero.train import env_from_config
 
-    try:  # a directory in use is refused before JAX loads (checked again under the lock)
-        check_not_in_use(out)
-    except RunDirError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    from offzero.distributed import barrier, configure_cpu_devices, initialize, is_primary
-
-    try:
-        configure_cpu_devices(cfg.cpu_devices, [cfg.seeds], extras["num_processes"])
-        initialize(extras["coordinator"], extras["num_processes"], extras["process_id"])
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-
-    try:  # a library env is made once here, so that a bad id is answered before out= exists
-        if ":" in cfg.env:
-            from offzero.train import env_from_config
-
+        try:
             env_from_config(cfg)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-
-    from offzero.checkpoint import CheckpointError
-    from offzero.experiment import RunError, eta_seconds, run_experiment
-    from offzero.rundir import WriteError, checkpoint_steps
+        except ValueError as err:
+            raise ConfigError(str(err)) from None
+    from offzero.distributed import barrier, is_primary
+    from offzero.experiment import eta_seconds, run_experiment
+    from offzero.rundir import checkpoint_steps
 
     # Every process checks out= (writing nothing); then process 0 takes its lock (creating it)
     # and checks again, now that no other process can change it.
-    claim = _claim(cfg, out, extras["resume"], check_only=True)
+    claim = _claim(cfg, out, keys.resume, check_only=True)
     barrier("run.py: out checked")
     if is_primary() and not isinstance(claim, int):
-        claim = _claim(cfg, out, extras["resume"], check_only=False)
+        claim = _claim(cfg, out, keys.resume, check_only=False)
     barrier("run.py: out created")
     if isinstance(claim, int):
         return claim
@@ -163,16 +121,6 @@ def main(argv: list[str]) -> int:
             print(f"interrupted before the first checkpoint; the same command starts the run "
                   f"again in {out}", file=sys.stderr)
         return 130
-    except CheckpointError as err:
-        print(f"error: {err} (files left as they were)", file=sys.stderr)
-        return 2
-    except WriteError as err:
-        print(f"error: {err}; the files written before it are intact, and the same command "
-              "with resume=true continues the run once the write can succeed", file=sys.stderr)
-        return 1
-    except RunError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 1
     finally:
         if lock is not None:
             lock.release()

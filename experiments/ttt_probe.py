@@ -28,9 +28,23 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
+from dataclasses import dataclass
 
-KEYS = {"games": 256, "eval_noise": None, "eval_seed": 0, "out": ""}
+from offzero.cli import COMPILE_CACHE_HELP, guarded, help_text, wants_help
+from offzero.config import key
+
+
+@dataclass(frozen=True)
+class ProbeKeys:
+    """ttt_probe.py's keys."""
+
+    games: int = key(256, "test games per seed", group="probe", ge=1, units="games")
+    eval_noise: bool | None = key(None, "root noise in the test games; unset: the run's",
+                                  group="probe")
+    eval_seed: int = key(0, "which set of test-game keys", group="probe")
+    out: str = key("", "also write the figures as JSON to this file (never overwritten)",
+                   group="probe")
+    compile_cache: str = key("", COMPILE_CACHE_HELP, group="probe")
 
 
 def classify(boards, actions, movers, mask):
@@ -92,48 +106,20 @@ def threat_positions():
 
 
 def main(argv: list[str]) -> int:
-    if argv and argv[0] in ("-h", "--help"):
-        print(__doc__.strip())
+    if wants_help(argv):
+        print(help_text(__doc__, ProbeKeys))
         return 0
-    if not argv or "=" in argv[0]:
-        print("error: the first argument is the run directory (see --help)", file=sys.stderr)
-        return 2
-    run_dir, opts = Path(argv[0]), dict(KEYS)
-    for arg in argv[1:]:
-        key, _, value = arg.partition("=")
-        if key not in KEYS:
-            print(f"error: unknown key {key!r}; allowed: {', '.join(KEYS)}", file=sys.stderr)
-            return 2
-        if key == "eval_noise" and value not in ("true", "false"):
-            print(f"error: eval_noise={value!r}; allowed: true, false", file=sys.stderr)
-            return 2
-        try:
-            opts[key] = value if key == "out" else (value == "true" if key == "eval_noise" else int(value))
-        except ValueError:
-            print(f"error: {key}={value!r} is not an integer", file=sys.stderr)
-            return 2
-    if opts["games"] < 1:
-        print(f"error: games={opts['games']} is out of range (>= 1)", file=sys.stderr)
-        return 2
-    if opts["out"] and Path(opts["out"]).exists():
-        print(f"error: out={opts['out']} already exists; it is never overwritten", file=sys.stderr)
-        return 2
+    return guarded(lambda: _main(argv))
 
+
+def _main(argv: list[str]) -> int:
+    from offzero.cli import open_run
     from offzero.config import ConfigError
-    from offzero.distributed import configure_cpu_devices
-    from offzero.experiment import run_variants, saved_run_config
 
-    try:
-        cfg = saved_run_config(run_dir)
-        variants = run_variants(run_dir)
-    except (ConfigError, OSError, ValueError, TypeError, KeyError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    run_dir, opts, cfg, variants = open_run(argv, ProbeKeys)
     if cfg.env != "tictactoe" or variants != [cfg.variant]:
-        print(f"error: {run_dir} is not a run.py TicTacToe run of one variant "
-              f"(env={cfg.env}, variants {', '.join(variants)})", file=sys.stderr)
-        return 2
-    configure_cpu_devices(cfg.cpu_devices, [cfg.seeds], 1)
+        raise ConfigError(f"{run_dir} is not a run.py TicTacToe run of one variant "
+                          f"(env={cfg.env}, variants {', '.join(variants)})")
 
     import jax
     import jax.numpy as jnp
@@ -143,14 +129,14 @@ def main(argv: list[str]) -> int:
     from offzero.distributed import put_global
     from offzero.experiment import per_entry, restore_newest
 
-    noise = cfg.eval_noise if opts["eval_noise"] is None else opts["eval_noise"]
+    noise = cfg.eval_noise if opts.eval_noise is None else opts.eval_noise
     try:
         trainer, runs, keys, call, state, sharding = restore_newest(cfg, run_dir, [cfg.variant])
     except CheckpointError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     env = trainer.env
-    n = opts["games"]
+    n = opts.games
 
     def play(params, key):
         k_reset, key = jax.random.split(key)
@@ -167,7 +153,7 @@ def main(argv: list[str]) -> int:
         _, rec = jax.lax.scan(body, s, jax.random.split(key, env.max_episode_steps))
         return rec
 
-    test_keys = jax.vmap(lambda k: jax.random.fold_in(k, 2_000_000 + opts["eval_seed"]))(keys)
+    test_keys = jax.vmap(lambda k: jax.random.fold_in(k, 2_000_000 + opts.eval_seed))(keys)
     if sharding is not None:
         test_keys = put_global(test_keys, sharding)
     rec = per_entry(play, sharding)(state.params, test_keys)
@@ -224,8 +210,8 @@ def main(argv: list[str]) -> int:
                               for k in ("missed_win", "missed_block", "other_blunder"))
         + f"  |  {avg('reward_win_1'):.2f} ({avg('reward_other_1'):.2f}) / "
         f"{avg('reward_win_2'):.2f} ({avg('reward_other_2'):.2f})")
-    if opts["out"]:
-        with open(opts["out"], "x") as fh:
+    if opts.out:
+        with open(opts.out, "x") as fh:
             json.dump(report, fh, indent=2)
     return 0
 

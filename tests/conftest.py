@@ -5,14 +5,18 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 
 # Whole-loop programs take tens of seconds to compile on CPU; tests that build the same program
 # more than once (resume, determinism) reuse it through JAX's persistent compilation cache.
+# One cache for the whole test session: every pytest-xdist worker and every script a test starts
+# as a subprocess inherit OFFZERO_COMPILE_CACHE from the first process that loads this file, and
+# the scripts' compile_cache key reads it (offzero.cli.compile_cache_dir).
+import os  # noqa: E402
 import tempfile  # noqa: E402
 
-jax.config.update("jax_compilation_cache_dir", tempfile.mkdtemp(prefix="offzero-jax-cache-"))
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+_CACHE = os.environ.setdefault("OFFZERO_COMPILE_CACHE", tempfile.mkdtemp(prefix="offzero-jax-cache-"))
+jax.config.update("jax_compilation_cache_dir", _CACHE)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
 
 
 import errno  # noqa: E402
-import os  # noqa: E402
 
 import pytest  # noqa: E402
 

@@ -20,9 +20,8 @@ from pathlib import Path
 import pytest
 from orbax.checkpoint._src.path import atomicity
 
-from offzero.config import Config, resolve
+from offzero.config import Config, config_to_dict, resolve
 from offzero.experiment import RunError, plan_run, run_experiment
-from offzero.overrides import config_to_dict
 from offzero.rundir import (
     FINISHED,
     NEW,
@@ -217,8 +216,7 @@ def kill_env(tmp_path_factory):
     """The environment of the killed processes: a compile cache of their own (a process killed
     while writing an entry may leave it torn; JAX then warns and compiles again)."""
     cache = tmp_path_factory.mktemp("kill-cache")
-    return dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(cache),
-                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1")
+    return dict(os.environ, OFFZERO_COMPILE_CACHE=str(cache))
 
 
 def _kill_at(command: list[str], out: Path, moment: tuple, env: dict, cells=("",)) -> tuple:

@@ -18,57 +18,12 @@ SMALL = dict(env="minigrid", n=3, steps=60, eval_every=20, eval_episodes=4, chec
              num_envs=2, buffer_size=40, batch_size=8)
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["env=chess"], "env='chess' is unknown; allowed: cartpole, minigrid, tictactoe"),
-    (["variant=best"], "variant='best' is unknown"),
-    (["stepz=10"], "unknown key 'stepz'"),
-    (["env=cartpole", "n=4"], "n applies only to env=minigrid"),
-    (["steps"], "'steps' has no value"),
-    (["steps=ten"], "steps"),
-    (["n=1"], "n=1 is out of range"),
-    (["seeds=0"], "seeds=0 is out of range"),
-    (["steps=-5"], "steps=-5 is out of range"),
-    (["gamma=-1"], "gamma=-1.0 is out of range"),
-    (["env=tictactoe", "variant=decay_vp"], "decay_vp is defined for env=cartpole only"),
-    (["offpolicy_end=later"], "offpolicy_end='later' is unknown; allowed: absorb, continue"),
-    (["offpolicy_path=k"], "offpolicy_path='k' is unknown; allowed: full, unroll"),
-    (["qtransform=minmax"], "qtransform='minmax' is unknown; allowed: parent_siblings, "
-                            "tree_minmax, tree_minmax_root"),
-    (["network=resnet", "resnet_action_plane=onehot"],
-     "resnet_action_plane=onehot needs one action per board cell"),
-    (["resnet_batch_norm=true"], "resnet_batch_norm=True applies only to network=resnet"),
-    (["cpu_devices=-1"], "cpu_devices=-1 is out of range"),
-    (["seeds=3", "cpu_devices=2"], "cpu_devices=2 does not divide the 3 seeds x variants"),
-    (["resume=true"], "resume=true needs out="),
-])
-def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, needle):
-    out = tmp_path / "run"
-    proc = subprocess.run(RUN + args + ([f"out={out}"] if args != ["resume=true"] else []),
-                          capture_output=True, text=True, cwd=tmp_path)
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], lines
-    assert not out.exists() and not (tmp_path / "runs").exists()
-
-
-def test_help_and_print_config(tmp_path):
-    proc = subprocess.run(RUN + ["--help"], capture_output=True, text=True, cwd=tmp_path)
-    assert proc.returncode == 0
-    for key in ("num_simulations", "alpha", "eval_noise", "resume", "print_config"):
-        assert key in proc.stdout
+def test_print_config_prints_the_resolved_preset(tmp_path):
+    """A subprocess, as a user runs it (the bad-input cases run in-process: tests/test_cli.py)."""
     proc = subprocess.run(RUN + ["env=cartpole", "print_config=true"], capture_output=True,
                           text=True, cwd=tmp_path)
     cfg = json.loads(proc.stdout)
     assert cfg["num_simulations"] == 50 and cfg["td_steps"] == 50 and cfg["steps"] == 25000
-    assert not (tmp_path / "runs").exists()
-
-
-def test_sweep_help_lists_its_keys(tmp_path):
-    sweep = [sys.executable, str(Path(__file__).parents[1] / "experiments" / "sweep.py")]
-    proc = subprocess.run(sweep + ["--help"], capture_output=True, text=True, cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr
-    for key in ("out", "envs", "ns", "variants", "num_processes", "run.py --help"):
-        assert key in proc.stdout
     assert not (tmp_path / "runs").exists()
 
 
@@ -251,7 +206,7 @@ def test_non_finite_loss_names_the_entry_and_the_terms(tmp_path):
 def test_saved_config_fills_keys_added_since_as_older_runs_ran(tmp_path):
     """A run written before a key existed resumes and re-evaluates as it ran (resume=true
     compares every key of the saved config with today's)."""
-    from offzero.overrides import config_to_dict
+    from offzero.config import config_to_dict
 
     today = config_to_dict(resolve(Config(env="tictactoe")))
     added = ("cpu_devices", "network", "resnet_blocks", "resnet_channels",

@@ -45,84 +45,177 @@ OPPONENTS = ("expert", "random", "minimax")  # offzero's TicTacToe opponents (en
 PLY_OPPONENTS = tuple(f"ply{k}" for k in range(1, 5))  # k-ply search of any env (envs/kply.py)
 
 
-@dataclass
+GROUPS = {  # the --help sections, in order
+    "game": "the game",
+    "method": "the paper's method: variant, loss weights, off-policy targets",
+    "search": "search and acting",
+    "network": "network",
+    "training": "training",
+    "evaluation": "test games",
+    "runner": "seeds, devices, checkpoints",
+}
+
+
+def key(default, help: str, *, group: str, choices=None, ge=None, gt=None, le=None,
+        units: str | None = None, factory=None):
+    """A :class:`Config` field with its documentation and range as metadata.
+
+    ``help`` says what the key does; ``choices`` lists its allowed values; ``ge``/``gt``/``le``
+    bound a number (inclusive, exclusive, inclusive); ``units`` names what it counts. The help
+    text of every script and :func:`validate_metadata` read these, so a key is documented and
+    checked in one place. ``group`` is one of ``GROUPS`` for Config's keys; a script's own keys
+    (``offzero.cli``) may name their own. ``None`` as a default means "the preset's value for the game".
+    """
+    meta = dict(help=help, group=group, choices=choices, ge=ge, gt=gt, le=le, units=units)
+    if factory is not None:
+        return field(default_factory=factory, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
 class Config:
     """A training run. ``None`` means "the paper's value for this game" (see ``PRESETS``)."""
 
-    env: str = "minigrid"  # cartpole | minigrid | tictactoe | pgx:<id> | gymnax:<id> | navix:<id>
-    n: int | None = None  # MiniGrid side length (minigrid only; default 6)
-    variant: str = "muzero"  # muzero m0off m0gb m0offv m0all decay decay_vp
-    seeds: int = 1  # seeds trained at once (a vmap axis)
-    seed: int = 0  # first seed; seed i uses PRNGKey(seed + i)
-    steps: int | None = None  # training steps (paper: 25k, 15k for MiniGrid n<=4, 20k n>=5)
-    # Loss weights; None = the variant's. Given explicitly they override the variant.
-    alpha: float | None = None  # weight of the real (on-policy) value loss
-    beta: float | None = None  # weight of the real policy loss
-    gamma: float | None = None  # weight of the simulated (greedy-path) value loss
-    delta: float | None = None  # weight of the simulated policy loss
-    # Self-play and search.
-    search: str = "muzero"  # muzero (pUCT, visit-count targets) | gumbel (mctx.gumbel_muzero_policy)
-    num_envs: int | None = None  # parallel self-play environments per seed
-    train_ratio: float | None = None  # train steps per environment step
-    num_simulations: int | None = None  # MCTS simulations per move
-    discount: float | None = None  # reward discount (1 for TicTacToe)
-    dirichlet_alpha: float | None = None  # root Dirichlet noise concentration
-    dirichlet_fraction: float = 0.25  # root noise mixing fraction
-    pb_c_init: float = 1.25  # pUCT c1
-    pb_c_base: float = 19652.0  # pUCT c2
-    root_selection: str = "mctx"  # mctx | muzero_general (random first root visit, as its select_child)
-    qtransform: str = "parent_siblings"  # parent_siblings (mctx) | tree_minmax | tree_minmax_root
-    gumbel_scale: float = 1.0  # search=gumbel: scale of the root Gumbel noise in self-play
-    gumbel_considered_actions: int = 16  # search=gumbel: actions sequential halving starts with
-    temperatures: list[float] | None = None  # visit-count temperatures, switched at...
-    temperature_fractions: list[float] | None = None  # ...these fractions of `steps`
+    # The game.
+    env: str = key("minigrid", "the game: a paper game, or a library env pgx:<id>, gymnax:<id>, "
+                   "navix:<id> (README, 'Library environments')", group="game",
+                   choices=ENVS + ("pgx:<id>", "gymnax:<id>", "navix:<id>"))
+    n: int | None = key(None, "MiniGrid side length (env=minigrid only; preset 6)", group="game",
+                        ge=2, units="cells")
+    discount: float | None = key(None, "reward discount (1 for TicTacToe)", group="game", gt=0, le=1)
+    # The paper's method.
+    variant: str = key("muzero", "the paper's variant: its alpha, beta, gamma, delta (Table 1) and "
+                       "decay (Table 2)", group="method", choices=VARIANTS)
+    alpha: float | None = key(None, "weight of the real (on-policy) value loss; unset: the "
+                              "variant's", group="method", ge=0)
+    beta: float | None = key(None, "weight of the real policy loss; unset: the variant's",
+                             group="method", ge=0)
+    gamma: float | None = key(None, "weight of the simulated (greedy-path) value loss; unset: the "
+                              "variant's", group="method", ge=0)
+    delta: float | None = key(None, "weight of the simulated policy loss; unset: the variant's",
+                              group="method", ge=0)
+    extension_simulations: int | None = key(
+        None, "simulations of each extra search at the leaf of a greedy path shorter than K "
+        "(unset: num_simulations)", group="method", ge=1, units="simulations")
+    offpolicy: bool | None = key(None, "build the simulated targets (unset: iff gamma or delta > 0)",
+                                 group="method")
+    offpolicy_bootstrap: str = key("tree", "value used at the end of a greedy path: the search "
+                                   "tree's or the network's", group="method",
+                                   choices=("tree", "network"))
+    offpolicy_clone: str = key("before", "clone the env at s_t (before) or s_t+1 (after: Algorithm "
+                               "2 read literally, off by one; docs/decisions.md)", group="method",
+                               choices=("before", "after"))
+    offpolicy_end: str = key("absorb", "a greedy path that ends the game: targets end with the "
+                             "clone (absorb) or ignore done (continue: Algorithm 2)",
+                             group="method", choices=("absorb", "continue"))
+    offpolicy_path: str = key("full", "rewards of the whole greedy path (full) or of its first K "
+                              "steps (unroll: Algorithm 2)", group="method", choices=("full", "unroll"))
+    # Search and acting.
+    search: str = key("muzero", "search policy: muzero (mctx.muzero_policy, pUCT, visit-count "
+                      "targets) or gumbel (mctx.gumbel_muzero_policy, its improved policy as "
+                      "target)", group="search", choices=SEARCHES)
+    num_simulations: int | None = key(None, "MCTS simulations per move", group="search", ge=1,
+                                      units="simulations")
+    dirichlet_alpha: float | None = key(None, "root Dirichlet noise concentration", group="search",
+                                        gt=0)
+    dirichlet_fraction: float = key(0.25, "root noise mixing fraction", group="search", ge=0, le=1)
+    pb_c_init: float = key(1.25, "pUCT c1 (search=muzero)", group="search")
+    pb_c_base: float = key(19652.0, "pUCT c2 (search=muzero)", group="search")
+    root_selection: str = key("mctx", "first visits at the root: mctx's, or muzero_general's "
+                              "(a random first root visit, as its select_child)", group="search",
+                              choices=("mctx", "muzero_general"))
+    qtransform: str = key("parent_siblings", "Q normalisation: mctx's parent-and-siblings, "
+                          "muzero-general's tree-wide min-max (tree_minmax), or that with the "
+                          "root's value (tree_minmax_root)", group="search", choices=QTRANSFORMS)
+    gumbel_scale: float = key(1.0, "search=gumbel: scale of the root Gumbel noise in self-play",
+                              group="search", ge=0)
+    gumbel_considered_actions: int = key(16, "search=gumbel: actions sequential halving starts "
+                                         "with", group="search", ge=2, units="actions")
+    temperatures: list[float] | None = key(None, "visit-count temperatures of self-play, switched "
+                                           "at temperature_fractions", group="search")
+    temperature_fractions: list[float] | None = key(None, "fractions of steps at which the "
+                                                    "temperature switches", group="search")
+    num_envs: int | None = key(None, "parallel self-play games per seed", group="search", ge=1,
+                               units="games")
     # Network.
-    network: str = "fc"  # fc (muzero-general's fully connected model) | resnet (its residual one)
-    encoding_size: int | None = None  # hidden-state size
-    support_size: int | None = None  # value/reward atoms are -S..S
-    representation_layers: list[int] | None = None
-    dynamics_layers: list[int] | None = None
-    reward_layers: list[int] | None = None
-    value_layers: list[int] | None = None
-    policy_layers: list[int] | None = None
-    # network=resnet only (defaults: muzero-general's TicTacToe resnet, BatchNorm off).
-    resnet_blocks: int = 1  # residual blocks in each of representation, dynamics, prediction
-    resnet_channels: int = 16  # channels of the hidden state planes
-    resnet_reduced_channels: int = 16  # 1x1-conv channels before the reward/value/policy heads
-    resnet_head_layers: list[int] = field(default_factory=lambda: [8])  # heads' hidden layers
-    resnet_batch_norm: bool = False  # muzero-general's BatchNorm after each 3x3 convolution
-    # How dynamics sees the action: scalar (muzero-general: a plane of action / A) | onehot (a
-    # plane with 1 on the action's cell, as the MuZero paper encodes board moves; tictactoe only)
-    resnet_action_plane: str = "scalar"
+    network: str = key("fc", "fc (muzero-general's fully connected model) or resnet (its "
+                       "residual one; the paper's games only)", group="network",
+                       choices=("fc", "resnet"))
+    encoding_size: int | None = key(None, "hidden-state size (network=fc)", group="network", ge=1,
+                                    units="units")
+    support_size: int | None = key(None, "value and reward are categorical over -S..S",
+                                   group="network", ge=1, units="atoms per side")
+    representation_layers: list[int] | None = key(None, "hidden layers of the representation "
+                                                  "network h (network=fc)", group="network",
+                                                  units="units per layer")
+    dynamics_layers: list[int] | None = key(None, "hidden layers of the dynamics network g's "
+                                            "state head", group="network", units="units per layer")
+    reward_layers: list[int] | None = key(None, "hidden layers of g's reward head",
+                                          group="network", units="units per layer")
+    value_layers: list[int] | None = key(None, "hidden layers of the prediction network f's value "
+                                         "head", group="network", units="units per layer")
+    policy_layers: list[int] | None = key(None, "hidden layers of f's policy head",
+                                          group="network", units="units per layer")
+    resnet_blocks: int = key(1, "network=resnet: residual blocks in each of h, g, f",
+                             group="network", ge=1)
+    resnet_channels: int = key(16, "network=resnet: channels of the hidden-state planes",
+                               group="network", ge=1)
+    resnet_reduced_channels: int = key(16, "network=resnet: 1x1-convolution channels before the "
+                                       "reward, value and policy heads", group="network", ge=1)
+    resnet_head_layers: list[int] = key(None, "network=resnet: the heads' hidden layers",
+                                        group="network", units="units per layer",
+                                        factory=lambda: [8])
+    resnet_batch_norm: bool = key(False, "network=resnet: muzero-general's BatchNorm after each "
+                                  "3x3 convolution", group="network")
+    resnet_action_plane: str = key("scalar", "network=resnet: how g sees the action: a plane of "
+                                   "action / A (scalar, muzero-general) or 1 on the action's cell "
+                                   "(onehot, as the MuZero paper; env=tictactoe)", group="network",
+                                   choices=("scalar", "onehot"))
     # Training.
-    batch_size: int | None = None  # positions per train step
-    lr_init: float | None = None  # learning rate at step 0
-    lr_decay_rate: float | None = None  # lr = lr_init * rate ** (step / lr_decay_steps)
-    lr_decay_steps: int | None = None
-    weight_decay: float = 1e-4  # coupled L2, as torch Adam(weight_decay)
-    value_loss_weight: float | None = None  # 0.25 for TicTacToe
-    buffer_size: int | None = None  # replay capacity in games
-    num_unroll_steps: int | None = None  # K
-    td_steps: int | None = None  # n of the n-step value target
-    per_alpha: float = 0.5  # prioritised replay exponent
-    # Off-policy targets (the paper's method).
-    extension_simulations: int | None = None  # budget per extra search at a short path's leaf
-    offpolicy: bool | None = None  # build the simulated targets (None: iff gamma or delta > 0)
-    offpolicy_bootstrap: str = "tree"  # tree | network: value used at the end of a greedy path
-    offpolicy_clone: str = "before"  # before (s_t) | after (s_t+1: the paper's Algorithm 2, off by one)
-    offpolicy_end: str = "absorb"  # absorb (targets end with the clone) | continue (ignore done: Algorithm 2)
-    offpolicy_path: str = "full"  # full (the whole greedy path) | unroll (K steps: Algorithm 2)
-    # Evaluation.
-    eval_every: int | None = None  # train steps between evaluations
-    eval_episodes: int | None = None  # test games per seed and evaluation
-    eval_noise: bool = True  # root noise in test games, as muzero-general does
-    opponent: str | None = None  # 2-player test opponent: expert random minimax (tictactoe) ply1..ply4
-    eval_second: bool = False  # two-player envs: also eval_episodes test games with MuZero second
-    checkpoint_every: int = 5000  # train steps between checkpoints (and one at the end)
-    devices: int = 0  # devices to shard the seed/variant axis over (0 = all visible)
-    cpu_devices: int = 0  # single-threaded CPU devices for the runs (0 = auto, 1 = XLA's one)
+    steps: int | None = key(None, "training steps (paper: 25k; MiniGrid 15k for n <= 4, 20k for "
+                            "n >= 5)", group="training", ge=1, units="train steps")
+    train_ratio: float | None = key(None, "train steps per environment step", group="training",
+                                    gt=0)
+    batch_size: int | None = key(None, "positions per train step", group="training", ge=1,
+                                 units="positions")
+    lr_init: float | None = key(None, "Adam learning rate at step 0", group="training", gt=0)
+    lr_decay_rate: float | None = key(None, "lr = lr_init * lr_decay_rate ** (step / "
+                                      "lr_decay_steps)", group="training", gt=0)
+    lr_decay_steps: int | None = key(None, "train steps over which lr decays by lr_decay_rate",
+                                     group="training", ge=1, units="train steps")
+    weight_decay: float = key(1e-4, "coupled L2, as torch Adam(weight_decay)", group="training",
+                              ge=0)
+    value_loss_weight: float | None = key(None, "scale of the value losses (0.25 for TicTacToe)",
+                                          group="training", gt=0)
+    buffer_size: int | None = key(None, "replay capacity", group="training", ge=1, units="games")
+    num_unroll_steps: int | None = key(None, "K, the steps the model is unrolled in training",
+                                       group="training", ge=1, units="steps")
+    td_steps: int | None = key(None, "n of the n-step value target", group="training", ge=1,
+                               units="steps")
+    per_alpha: float = key(0.5, "prioritised replay exponent", group="training", ge=0, le=1)
+    # Test games.
+    eval_every: int | None = key(None, "train steps between evaluations (unset: steps / 50)",
+                                 group="evaluation", ge=1, units="train steps")
+    eval_episodes: int | None = key(None, "test games per seed and evaluation", group="evaluation",
+                                    ge=1, units="games")
+    eval_noise: bool = key(True, "root noise in test games, as muzero-general adds it",
+                           group="evaluation")
+    opponent: str | None = key(None, "two-player test opponent: expert, random, minimax "
+                               "(env=tictactoe) or the k-ply search ply1..ply4", group="evaluation",
+                               choices=OPPONENTS + PLY_OPPONENTS)
+    eval_second: bool = key(False, "two-player envs: also eval_episodes test games with MuZero "
+                            "second", group="evaluation")
+    # Seeds, devices, checkpoints.
+    seeds: int = key(1, "seeds trained at once (a vmap axis)", group="runner", ge=1)
+    seed: int = key(0, "first seed; seed i uses PRNGKey(seed + i)", group="runner", ge=0)
+    checkpoint_every: int = key(5000, "train steps between checkpoints (and one at the end)",
+                                group="runner", ge=1, units="train steps")
+    devices: int = key(0, "devices to shard the seed/variant axis over (0 = all visible)",
+                       group="runner", ge=0)
+    cpu_devices: int = key(0, "single-threaded CPU devices for the runs (0 = auto, 1 = XLA's one)",
+                           group="runner", ge=0)
 
-    # Filled by resolve(): not user keys.
+    # Filled by resolve(): not a user key.
     _resolved: bool = field(default=False, repr=False)
 
 
@@ -197,6 +290,11 @@ def user_keys() -> list[str]:
     return [f.name for f in dataclasses.fields(Config) if not f.name.startswith("_")]
 
 
+def config_to_dict(cfg: Config) -> dict:
+    """The user keys of ``cfg`` and their values (what ``config.json`` holds)."""
+    return {k: v for k, v in dataclasses.asdict(cfg).items() if not k.startswith("_")}
+
+
 def check_env_name(env: str) -> None:
     """:class:`ConfigError` unless ``env`` is a paper game or a library env whose library is
     installed (``offzero.envs.adapters.validate``: nothing is imported)."""
@@ -268,12 +366,9 @@ def _validate_env(c: Config) -> None:
     """The keys whose allowed values depend on the env: opponent, eval_second, network."""
     players = num_players_of(c.env)
     allowed = (OPPONENTS if c.env == "tictactoe" else ("random",)) + PLY_OPPONENTS
-    if players == 2:
-        _check(c.opponent in allowed,
-               f"opponent={c.opponent!r} is unknown for env={c.env}; allowed: {', '.join(allowed)}")
-    else:  # not used by one-player envs; the paper's games keep the value they always had
-        _check(c.opponent is None or c.opponent in OPPONENTS + PLY_OPPONENTS,
-               f"opponent={c.opponent!r} is unknown; allowed: {', '.join(OPPONENTS + PLY_OPPONENTS)}")
+    # one-player envs do not use it (the paper's games keep the value they always had)
+    _check(players != 2 or c.opponent in allowed,
+           f"opponent={c.opponent!r} is unknown for env={c.env}; allowed: {', '.join(allowed)}")
     _check(not c.eval_second or players == 2,
            f"eval_second=true needs a two-player env (tictactoe, a two-player pgx game), not env={c.env}")
     _check(c.network == "fc" or c.env in ENVS,
@@ -281,11 +376,33 @@ def _validate_env(c: Config) -> None:
            f"envs such as env={c.env} give [H, W, C]: use network=fc")
 
 
+def _bounds(meta: dict) -> str:
+    """The allowed range of a numeric key, as its error message and --help write it."""
+    low = f"[{meta['ge']}" if meta["ge"] is not None else f"({meta['gt']}"
+    if meta["le"] is not None:
+        return f"{low}, {meta['le']}]"
+    return (f">= {meta['ge']}" if meta["ge"] is not None else f"> {meta['gt']}")
+
+
+def validate_metadata(c: Config) -> None:
+    """Every key's allowed values and range from its field metadata (:func:`key`); ``None``
+    (unset) is allowed. ``env`` is checked by :func:`check_env_name` (library ids are open)."""
+    for f in dataclasses.fields(c):
+        meta, value = f.metadata, getattr(c, f.name)
+        if not meta or value is None or f.name == "env":
+            continue
+        if meta["choices"] is not None:
+            _check(value in meta["choices"],
+                   f"{f.name}={value!r} is unknown; allowed: {', '.join(meta['choices'])}")
+        if meta["ge"] is not None or meta["gt"] is not None:
+            ok = ((meta["ge"] is None or value >= meta["ge"]) and (meta["gt"] is None or value > meta["gt"])
+                  and (meta["le"] is None or value <= meta["le"]))
+            _check(ok, f"{f.name}={value} is out of range; allowed: {_bounds(meta)}")
+
+
 def _validate(c: Config) -> None:
+    validate_metadata(c)
     _validate_env(c)
-    _check(c.variant in VARIANTS, f"variant={c.variant!r} is unknown; allowed: {', '.join(VARIANTS)}")
-    if c.env == "minigrid":
-        _check(c.n >= 2, f"n={c.n} is out of range; allowed: an integer >= 2")
     explicit = [w is not None for w in (c.alpha, c.beta, c.gamma, c.delta)]
     _check(
         not (c.variant == "decay_vp" and game_of(c.env) != "cartpole" and not any(explicit)),
@@ -293,66 +410,26 @@ def _validate(c: Config) -> None:
         "give alpha= beta= gamma= delta= or choose one of "
         + ", ".join(v for v in VARIANTS if v != "decay_vp"),
     )
-    for key in ("alpha", "beta", "gamma", "delta"):
-        w = getattr(c, key)
-        _check(w is None or w >= 0, f"{key}={w} is out of range; allowed: a number >= 0")
-    for key in ("seeds", "steps", "num_envs", "num_simulations", "encoding_size", "support_size",
-                "batch_size", "buffer_size", "num_unroll_steps", "td_steps", "eval_every",
-                "eval_episodes", "lr_decay_steps", "extension_simulations", "checkpoint_every"):
-        _check(getattr(c, key) >= 1, f"{key}={getattr(c, key)} is out of range; allowed: >= 1")
-    _check(c.seed >= 0, f"seed={c.seed} is out of range; allowed: >= 0")
-    _check(c.devices >= 0, f"devices={c.devices} is out of range; allowed: >= 0 (0 = all)")
-    _check(c.cpu_devices >= 0,
-           f"cpu_devices={c.cpu_devices} is out of range; allowed: >= 0 (0 = auto, 1 = off)")
-    for key in ("lr_init", "train_ratio", "lr_decay_rate", "value_loss_weight"):
-        _check(getattr(c, key) > 0, f"{key}={getattr(c, key)} is out of range; allowed: > 0")
-    _check(0 < c.discount <= 1, f"discount={c.discount} is out of range; allowed: (0, 1]")
-    _check(c.weight_decay >= 0, f"weight_decay={c.weight_decay} is out of range; allowed: >= 0")
-    _check(0 <= c.dirichlet_fraction <= 1,
-           f"dirichlet_fraction={c.dirichlet_fraction} is out of range; allowed: [0, 1]")
-    _check(c.dirichlet_alpha > 0, f"dirichlet_alpha={c.dirichlet_alpha} is out of range; allowed: > 0")
-    _check(0 <= c.per_alpha <= 1, f"per_alpha={c.per_alpha} is out of range; allowed: [0, 1]")
-    _check(c.network in ("fc", "resnet"),
-           f"network={c.network!r} is unknown; allowed: fc, resnet")
-    if c.network != "resnet":
-        defaults = Config()
-        for key in RESNET_KEYS:
-            _check(getattr(c, key) == getattr(defaults, key),
-                   f"{key}={getattr(c, key)} applies only to network=resnet, not network={c.network}")
-    _check(c.resnet_action_plane in ("scalar", "onehot"),
-           f"resnet_action_plane={c.resnet_action_plane!r} is unknown; allowed: scalar, onehot")
+    _check_applies(c, RESNET_KEYS, c.network == "resnet", f"network=resnet, not network={c.network}")
+    _check_applies(c, MUZERO_SEARCH_KEYS, c.search == "muzero", f"search=muzero, not search={c.search}")
     _check(c.resnet_action_plane == "scalar" or c.env == "tictactoe",
            f"resnet_action_plane=onehot needs one action per board cell (env=tictactoe), not env={c.env}")
-    for key in ("resnet_blocks", "resnet_channels", "resnet_reduced_channels"):
-        _check(getattr(c, key) >= 1, f"{key}={getattr(c, key)} is out of range; allowed: >= 1")
-    _check(c.search in SEARCHES,
-           f"search={c.search!r} is unknown; allowed: {', '.join(SEARCHES)}")
-    if c.search != "muzero":
-        defaults = Config()
-        for key in MUZERO_SEARCH_KEYS:
-            _check(getattr(c, key) == getattr(defaults, key),
-                   f"{key}={getattr(c, key)} applies only to search=muzero, not search={c.search}")
-    _check(c.gumbel_scale >= 0, f"gumbel_scale={c.gumbel_scale} is out of range; allowed: >= 0")
-    _check(c.gumbel_considered_actions >= 2, f"gumbel_considered_actions="
-           f"{c.gumbel_considered_actions} is out of range; allowed: >= 2")
-    _check(c.qtransform in QTRANSFORMS,
-           f"qtransform={c.qtransform!r} is unknown; allowed: {', '.join(QTRANSFORMS)}")
-    _check(c.root_selection in ("mctx", "muzero_general"),
-           f"root_selection={c.root_selection!r} is unknown; allowed: mctx, muzero_general")
-    _check(c.offpolicy_bootstrap in ("tree", "network"),
-           f"offpolicy_bootstrap={c.offpolicy_bootstrap!r} is unknown; allowed: tree, network")
-    _check(c.offpolicy_clone in ("before", "after"),
-           f"offpolicy_clone={c.offpolicy_clone!r} is unknown; allowed: before, after")
-    _check(c.offpolicy_path in ("full", "unroll"),
-           f"offpolicy_path={c.offpolicy_path!r} is unknown; allowed: full, unroll")
-    _check(c.offpolicy_end in ("absorb", "continue"),
-           f"offpolicy_end={c.offpolicy_end!r} is unknown; allowed: absorb, continue")
     _check(len(c.temperatures) == len(c.temperature_fractions) + 1,
            "temperatures needs exactly one more entry than temperature_fractions")
     _check(all(t >= 0 for t in c.temperatures), "temperatures must be >= 0")
     upm = c.train_ratio * c.num_envs
     _check(abs(upm - round(upm)) < 1e-9 and round(upm) >= 1,
            f"train_ratio*num_envs={upm:g} must be a whole number >= 1 (train steps per move)")
+
+
+def _check_applies(c: Config, keys: tuple[str, ...], applies: bool, where: str) -> None:
+    """Keys that only one setting reads keep their defaults under the others."""
+    if applies:
+        return
+    defaults = Config()
+    for name in keys:
+        _check(getattr(c, name) == getattr(defaults, name),
+               f"{name}={getattr(c, name)} applies only to {where}")
 
 
 def updates_per_move(c: Config) -> int:

@@ -28,9 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from offzero.checkpoint import CheckpointError, Checkpoints
-from offzero.config import Config, base_weights, resolve, updates_per_move, user_keys
+from offzero.config import Config, base_weights, config_to_dict, resolve, updates_per_move, user_keys
 from offzero.distributed import is_primary, multi_process, put_global, to_host
-from offzero.overrides import config_to_dict
 from offzero.rundir import (
     FINISHED,
     NEW,

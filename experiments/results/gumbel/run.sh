@@ -16,9 +16,14 @@ for sims in 2 5; do
       variants=$variants seeds=6 search=$search num_simulations=$sims
   done
 done
-for sims in 8 50; do
-  for search in muzero gumbel; do
-    python experiments/sweep.py out="$runs/cartpole-sims$sims-$search" envs=cartpole \
-      variants=$variants seeds=6 search=$search num_simulations=$sims steps="$cartpole_steps"
-  done
+for search in muzero gumbel; do
+  python experiments/sweep.py out="$runs/cartpole-sims8-$search" envs=cartpole \
+    variants=$variants seeds=6 search=$search num_simulations=8 steps="$cartpole_steps"
+done
+# At 50 simulations the serial test games dominate a Cartpole run on two cores (500-move games,
+# 18 entries): 20 evaluation points (eval_every=500) instead of the default 50.
+for search in muzero gumbel; do
+  python experiments/sweep.py out="$runs/cartpole-sims50-$search" envs=cartpole \
+    variants=$variants seeds=6 search=$search num_simulations=50 steps="$cartpole_steps" \
+    eval_every=500
 done
