@@ -18,6 +18,17 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
 
 import errno  # noqa: E402
 
+
+def pytest_configure(config):
+    """The default suite compiles with XLA's backend optimisation level 0: its programs run for
+    milliseconds and take tens of seconds to compile, and level 0 compiles them in about 60% of
+    the time (the same metrics on the configs tried). The golden-metrics test starts its runs
+    with the user's flags (kept in ``OFFZERO_TEST_USER_XLA_FLAGS``), and a run of the slow tests
+    (``-m slow``: long runs, where the optimised code pays) keeps XLA's default."""
+    user = os.environ.setdefault("OFFZERO_TEST_USER_XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
+    if config.option.markexpr.strip() != "slow":
+        os.environ["XLA_FLAGS"] = f"{user} --xla_backend_optimization_level=0".strip()
+
 import pytest  # noqa: E402
 
 

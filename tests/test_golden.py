@@ -14,6 +14,7 @@ Regenerate the files only for a deliberate change of behaviour, and say so in th
 """
 
 import csv
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -45,7 +46,8 @@ def _slow(game, variant):
 def test_metrics_identical_to_the_unsplit_core(tmp_path, game, variant):
     out = tmp_path / "run"
     subprocess.run([sys.executable, str(RUN), *ARGS[game], f"variant={variant}", *SHORT,
-                    f"out={out}"], check=True, capture_output=True, timeout=600)
+                    f"out={out}"], check=True, capture_output=True, timeout=600,
+                   env=dict(os.environ, XLA_FLAGS=os.environ.get("OFFZERO_TEST_USER_XLA_FLAGS", "")))
     want, got = _rows(GOLDEN / f"{game}-{variant}.csv"), _rows(out / "metrics.csv")
     assert len(got) == len(want)
     assert list(got[0]) == list(want[0])

@@ -101,6 +101,7 @@ def _random_policy_return(n, episodes=2000):
     return float(jnp.mean(jax.vmap(episode)(jax.random.split(jax.random.PRNGKey(0), episodes))))
 
 
+@pytest.mark.slow
 def test_muzero_learns_minigrid3():
     """Short learning test: 2 seeds, 1500 train steps.
 
