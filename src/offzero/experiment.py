@@ -42,6 +42,7 @@ from offzero.rundir import (
     run_state,
     write_atomic,
 )
+from offzero.solved import WINDOW_EPISODES, steps_until_solved_episodes
 from offzero.train import Trainer, TrainState, decay_mask, make_train
 
 SOLVED_THRESHOLDS = (195.0, 475.0)
@@ -562,6 +563,10 @@ def _summarise_variant(cfg: Config, rows: list[dict]) -> dict:
     if cfg.env == "cartpole" or cfg.env == "gymnax:CartPole-v1":
         out["steps_until_solved"] = {
             str(int(t)): steps_until_solved(rows, t) for t in SOLVED_THRESHOLDS}
+        # gym's definition: the mean of the last 100 test episodes (offzero.solved)
+        out[f"steps_until_solved_{WINDOW_EPISODES}_episodes"] = {
+            str(int(t)): steps_until_solved_episodes(rows, t, cfg.eval_episodes)
+            for t in SOLVED_THRESHOLDS}
     for key in TWO_PLAYER_SUMMARY:  # two-player games (and the per-side ones of eval_second)
         if rows and key in rows[-1]:
             vals = [by_seed[s][-1][key] for s in seeds]

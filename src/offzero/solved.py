@@ -1,0 +1,74 @@
+"""Cartpole's "solved" over the last 100 test episodes, from the per-evaluation means of
+``metrics.csv`` (numpy only: ``experiments/report.py`` uses it without loading JAX).
+
+gym's definition of solved is an average return of at least R over 100 consecutive episodes.
+Each evaluation plays ``eval_episodes`` test episodes per seed and logs their mean, so the mean
+of the last 100 episodes after evaluation ``t`` is the mean of the last ``ceil(100 / e)``
+evaluation means weighted by their episode counts: exact when ``e`` divides 100 (Cartpole's
+``e = 4``: the last 25 evaluations). Otherwise the oldest evaluation of the window counts for
+only the episodes of it that fall among the last 100 (its mean stands for them), and when
+``e >= 100`` it is the last evaluation's mean alone. Before 100 test episodes exist (the first
+24 evaluations on Cartpole) there is no such mean, and a seed is not solved there.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+WINDOW_EPISODES = 100
+
+
+def window_weights(episodes: int, window: int = WINDOW_EPISODES) -> np.ndarray:
+    """Weights of the last ``ceil(window / episodes)`` evaluations, oldest first, summing to
+    ``window``: ``episodes`` each, the oldest one's cut to what falls inside the window."""
+    if episodes < 1 or window < 1:
+        raise ValueError(f"episodes={episodes} and window={window} must be >= 1")
+    count = max(1, math.ceil(window / episodes))
+    weights = np.full(count, float(min(episodes, window)))
+    weights[0] = window - (count - 1) * episodes if episodes < window else window
+    return weights
+
+
+def last_episodes_mean(eval_means, episodes: int, window: int = WINDOW_EPISODES) -> np.ndarray:
+    """``[T]`` the mean return of the last ``window`` test episodes after each evaluation, from
+    the evaluations' mean returns ``eval_means`` (``episodes`` games each); NaN while fewer than
+    ``window`` episodes have been played."""
+    x = np.asarray(eval_means, float)
+    w = window_weights(episodes, window)
+    out = np.full(len(x), np.nan)
+    if len(x) >= len(w):
+        # out[t] = sum_j w[j] * x[t - len(w) + 1 + j] / window for every complete window
+        windows = np.lib.stride_tricks.sliding_window_view(x, len(w))
+        out[len(w) - 1:] = windows @ w / w.sum()
+    return out
+
+
+def first_step(steps, values, threshold: float) -> int | None:
+    """The train step of the first entry of ``values`` that is >= ``threshold`` (NaN never is)."""
+    hit = np.nonzero(np.nan_to_num(np.asarray(values, float), nan=-np.inf) >= threshold)[0]
+    return int(np.asarray(steps)[hit[0]]) if len(hit) else None
+
+
+def steps_until_solved_episodes(rows: list[dict], threshold: float, episodes: int,
+                                window: int = WINDOW_EPISODES) -> dict:
+    """Per seed: the train step of the first evaluation after which the mean of the seed's last
+    ``window`` test episodes is >= ``threshold``. Across seeds: the mean train step of the first
+    evaluation index at which the mean over seeds of that figure is >= ``threshold`` (the mean
+    of the last ``window`` episodes of every seed together). ``None`` where never reached.
+    ``rows``: ``metrics.csv`` rows (``seed``, ``train_step``, ``eval_return``) in eval order."""
+    seeds = sorted({r["seed"] for r in rows})
+    evals = [[r for r in rows if r["seed"] == s] for s in seeds]
+    per_seed, means = {}, []
+    for s, e in zip(seeds, evals, strict=True):
+        m = last_episodes_mean([r["eval_return"] for r in e], episodes, window)
+        per_seed[str(int(s))] = first_step([r["train_step"] for r in e], m, threshold)
+        means.append(m)
+    across = None
+    if evals:
+        n = min(len(e) for e in evals)
+        mean = np.mean([m[:n] for m in means], axis=0)
+        steps = np.mean([[r["train_step"] for r in e[:n]] for e in evals], axis=0)
+        across = first_step(steps, mean, threshold)
+    return dict(per_seed=per_seed, across_seeds=across)
