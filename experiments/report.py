@@ -3,15 +3,21 @@
 Reads ``metrics.csv`` and ``config.json`` of each run directory (a ``run.py`` run or a
 ``sweep.py`` cell), groups by (game, grid size, variant) and writes into ``DIR`` (default
 ``<first RUN_DIR>/report``): ``report.md`` (final return mean ± std over seeds beside the paper's
-Table 1 and the difference, IQM with a bootstrap 95% CI over seeds, the mean test return over the
-whole run, Cartpole steps until solved, the step where MiniGrid's seed mean first reaches 9.5)
-and one figure per game/grid size (``curves-<game>.png`` and ``.svg``: the mean over seeds with a
-min-max band per variant, as the paper's figures).
+Table 1 and the difference, the IQM with a stratified-bootstrap 95% CI over seeds, the mean test
+return over the whole run, Cartpole steps until solved (the seed mean of one evaluation, and
+gym's mean of the last 100 test episodes), the step where MiniGrid's seed mean first reaches
+9.5), one figure of curves per game/grid size (``curves-<game>.png`` and ``.svg``: the mean over
+seeds with a min-max band per variant, as the paper's figures) and one of performance profiles
+(``profile-<game>.png`` and ``.svg``: the fraction of seeds whose normalised final return
+exceeds tau, with 95% CIs). The statistics (IQM, CIs, profiles) are rliable's
+(Agarwal et al., 2021); every bootstrap starts from ``BOOTSTRAP_SEED``, so the same runs give
+the same report.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import json
@@ -20,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from offzero.config import Config
+from offzero.config import Config, preset_of
+from offzero.solved import WINDOW_EPISODES, solved_over_episodes
 
 # The paper's Table 1: final reward mean ± spread; TicTacToe: (muzero, opponent) reward.
 PAPER = {
@@ -42,27 +49,53 @@ PAPER_STEPS_UNTIL_SOLVED = {"muzero": 4148, "m0offv": 3745, "m0all": 3348, "deca
                             "decay_vp": 5848}
 
 
+BOOTSTRAP_SEED = 0  # every bootstrap below starts from it: the same runs give the same report
+BOOTSTRAP_REPS = 2000  # resamples per interval (rliable's default for performance profiles)
+
+
+@contextlib.contextmanager
+def seeded(seed: int = BOOTSTRAP_SEED):
+    """numpy's global RNG seeded with ``seed`` inside, restored after. rliable's stratified
+    bootstrap draws its resamples with ``np.random.choice`` (the global RNG) whatever
+    ``random_state`` it is given, so this is what makes its intervals reproducible."""
+    saved = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(saved)
+
+
+def _scores(x) -> np.ndarray:
+    """``x`` as rliable's score matrix ``[runs, tasks]``: one task, one row per seed."""
+    return np.asarray(x, float).reshape(-1, 1)
+
+
 def iqm(x: np.ndarray) -> float:
-    """Interquartile mean: the mean of the middle 50% (drops floor(n/4) from each end, as
-    scipy.stats.trim_mean(x, 0.25) and rliable do)."""
-    x = np.sort(np.asarray(x, float))
-    cut = int(0.25 * len(x))
-    return float(np.mean(x[cut: len(x) - cut]))
+    """Interquartile mean over seeds (``rliable.metrics.aggregate_iqm``: scipy's 25% trimmed
+    mean, which drops floor(n/4) from each end)."""
+    from rliable import metrics
+
+    return float(metrics.aggregate_iqm(_scores(x)))
 
 
-def bootstrap_ci(x: np.ndarray, stat=iqm, reps: int = 2000, seed: int = 0) -> tuple[float, float]:
-    """Percentile bootstrap 95% CI of ``stat`` over resampled seeds (fixed RNG: reproducible)."""
-    x = np.asarray(x, float)
-    rng = np.random.default_rng(seed)
-    stats = [stat(x[rng.integers(0, len(x), len(x))]) for _ in range(reps)]
-    lo, hi = np.percentile(stats, [2.5, 97.5])
+def bootstrap_ci(x: np.ndarray, reps: int = BOOTSTRAP_REPS,
+                 seed: int = BOOTSTRAP_SEED) -> tuple[float, float]:
+    """rliable's stratified-bootstrap percentile 95% CI of the IQM over seeds (reproducible:
+    :func:`seeded`)."""
+    from rliable import library, metrics
+
+    with seeded(seed):
+        _, ci = library.get_interval_estimates(
+            {"x": _scores(x)}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=reps)
+    lo, hi = ci["x"][:, 0]
     return float(lo), float(hi)
 
 
 # Config keys that differ between the runs of one table row by design (the row's variant and its
 # seeds) or that do not change results; any other key that differs splits the row.
 PER_RUN_KEYS = {"variant", "seeds", "seed", "alpha", "beta", "gamma", "delta", "offpolicy",
-                "devices", "cpu_devices", "checkpoint_every"}
+                "devices", "cpu_devices", "checkpoint_every", "tensorboard"}
 
 
 def load(run_dirs: list[Path]) -> dict:
@@ -86,12 +119,24 @@ def load(run_dirs: list[Path]) -> dict:
         setting[d] = ", ".join(f"{k}={cfg.get(k)}" for k in varying)
     groups: dict = defaultdict(lambda: defaultdict(list))
     for d in run_dirs:
+        episodes = eval_episodes(configs[d])
         with open(d / "metrics.csv", newline="") as fh:
             for r in csv.DictReader(fh):
                 variant = r.get("variant") or configs[d]["variant"]
                 groups[(game_of[d], variant, setting[d])][(str(d), int(r["seed"]))].append(
-                    {k: (v if k == "variant" else float(v)) for k, v in r.items()})
+                    {"eval_episodes": episodes,
+                     **{k: (v if k == "variant" else float(v)) for k, v in r.items()}})
     return groups
+
+
+def eval_episodes(config: dict) -> int | None:
+    """Test episodes per seed and evaluation of a run: its config's, else its game's preset."""
+    if config.get("eval_episodes") is not None:
+        return int(config["eval_episodes"])
+    try:
+        return preset_of(config["env"]).get("eval_episodes")
+    except KeyError:
+        return None
 
 
 def label(variant: str, setting: str) -> str:
@@ -115,6 +160,20 @@ def first_step_at(steps: np.ndarray, mean: np.ndarray, threshold: float) -> int 
     return int(steps[hit[0]]) if len(hit) else None
 
 
+def solved_episodes(seed_rows: dict) -> dict | None:
+    """Threshold -> (across seeds, seeds solved): the first step at which the mean of the last
+    100 test episodes reaches it (``offzero.solved``; the first 99 episodes never do)."""
+    episodes = {r["eval_episodes"] for rows in seed_rows.values() for r in rows}
+    if len(episodes) != 1 or None in episodes:
+        return None
+    (count,) = episodes
+    out = {}
+    for threshold in (195.0, 475.0):
+        per, across = solved_over_episodes(list(seed_rows.values()), threshold, int(count))
+        out[int(threshold)] = (across, sum(p is not None for p in per))
+    return out
+
+
 def summarise(groups: dict, paper_columns: bool = True) -> list[dict]:
     table = []
     for (game, variant, setting), seed_rows in sorted(groups.items()):
@@ -134,6 +193,7 @@ def summarise(groups: dict, paper_columns: bool = True) -> list[dict]:
             row["solved"] = first_step_at(steps, mean, 195.0)
             row["paper_solved"] = (PAPER_STEPS_UNTIL_SOLVED.get(variant, "not solved")
                                    if paper_columns else None)
+            row["solved_episodes"] = solved_episodes(seed_rows)
         if game.startswith("minigrid"):
             row["reach"] = first_step_at(steps, mean, MINIGRID_REACH)
         table.append(row)
@@ -154,6 +214,10 @@ def markdown(table: list[dict]) -> str:
             extra = f"steps until solved (195): {r['solved']}"
             if r.get("paper_solved") is not None:
                 extra += f" (paper {r['paper_solved']})"
+            if r.get("solved_episodes"):
+                extra += f"; mean of the last {WINDOW_EPISODES} test episodes " + ", ".join(
+                    f">= {t}: {'never' if step is None else f'step {step}'} ({k}/{r['seeds']} seeds)"
+                    for t, (step, k) in r["solved_episodes"].items())
         if "reach" in r:
             extra = f"seed mean >= {MINIGRID_REACH} at step {r['reach'] or 'never'}"
         lines.append(
@@ -175,12 +239,16 @@ def smooth(x: np.ndarray, window: int) -> np.ndarray:
     return (c[i] - c[lo]) / (i - lo)
 
 
-def mean_ci(vals: np.ndarray, reps: int = 1000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Percentile-bootstrap 95% CI of the mean over seeds at each evaluation (``vals [S, T]``)."""
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, vals.shape[0], (reps, vals.shape[0]))
-    means = vals[idx].mean(axis=1)  # [reps, T]
-    return np.percentile(means, 2.5, axis=0), np.percentile(means, 97.5, axis=0)
+def mean_ci(vals: np.ndarray, reps: int = 1000,
+            seed: int = BOOTSTRAP_SEED) -> tuple[np.ndarray, np.ndarray]:
+    """rliable's stratified-bootstrap percentile 95% CI of the mean over seeds at each
+    evaluation (``vals [S, T]``: seeds as runs, evaluations as tasks; reproducible: :func:`seeded`)."""
+    from rliable import library
+
+    with seeded(seed):
+        _, ci = library.get_interval_estimates({"x": np.asarray(vals, float)},
+                                               lambda s: s.mean(axis=0), reps=reps)
+    return ci["x"][0], ci["x"][1]
 
 
 def figures(groups: dict, out: Path, band: str = "minmax", window: int = 1) -> list[Path]:
@@ -214,13 +282,111 @@ def figures(groups: dict, out: Path, band: str = "minmax", window: int = 1) -> l
             ax.legend(fontsize=8)
         what = "95% bootstrap CI of the mean" if band == "ci" else "min-max band over seeds"
         axes[0][0].set_ylabel(f"test return (mean, {what})")
-        fig.tight_layout()
-        for ext in ("png", "svg"):
-            path = out / f"curves-{game}.{ext}"
-            fig.savefig(path, dpi=120)
-            written.append(path)
-        plt.close(fig)
+        written += save(fig, out / f"curves-{game}")
     return written
+
+
+def save(fig, stem: Path) -> list[Path]:
+    """``fig`` as ``<stem>.png`` and ``<stem>.svg``, then closed."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    paths = [stem.with_name(f"{stem.name}.{ext}") for ext in ("png", "svg")]
+    for path in paths:
+        fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return paths
+
+
+# [lo, hi] of a game's test return, for the performance profiles' score (r - lo) / (hi - lo):
+# Cartpole's episodes end at 500 steps of reward 1, MiniGrid's goal gives 10, a TicTacToe win 20
+# (MuZero's own reward). Other games: the lowest and highest final return of their runs here.
+RETURN_RANGE = {"cartpole": (0.0, 500.0), "gymnax:CartPole-v1": (0.0, 500.0),
+                "minigrid": (0.0, 10.0), "tictactoe": (0.0, 20.0)}
+PROFILE_TAUS = np.linspace(0.0, 1.0, 101)
+
+
+def final_returns(groups: dict, game: str) -> dict:
+    """(game, variant, setting) -> the final test return of each seed, for ``game``'s groups."""
+    return {k: [rows[-1]["eval_return"] for rows in v.values()]
+            for k, v in sorted(groups.items()) if k[0] == game}
+
+
+def return_range(game: str, finals: dict) -> tuple[float, float]:
+    """``RETURN_RANGE`` of ``game`` (``minigrid-<n>``: minigrid's), else the range of the final
+    returns ``finals`` (:func:`final_returns`)."""
+    known = RETURN_RANGE.get("minigrid" if game.startswith("minigrid-") else game)
+    if known is not None:
+        return known
+    values = [f for v in finals.values() for f in v]
+    lo, hi = float(np.min(values)), float(np.max(values))
+    return lo, (hi if hi > lo else lo + 1.0)
+
+
+def normalised(lo: float, hi: float) -> str:
+    """How a return ``r`` is normalised to [0, 1]: ``r / 500``, ``(r - lo) / width``."""
+    return f"r / {hi:g}" if lo == 0 else f"(r - {lo:g}) / {hi - lo:g}"
+
+
+def score_distribution(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """The fraction of ``scores`` (all runs and tasks) above each of ``taus``: rliable's default
+    profile (``score_distributions``) in one vectorised step."""
+    return (np.asarray(scores)[..., None] > taus).mean(axis=tuple(range(np.ndim(scores))))
+
+
+def profile_panel(ax, scores: dict, colors: dict, lo: float, hi: float) -> None:
+    """Performance profiles of ``scores`` (label -> normalised final returns ``[seeds, 1]``)
+    with rliable's stratified-bootstrap 95% bands, drawn by rliable on ``ax``."""
+    from rliable import library, plot_utils
+
+    with seeded():
+        prof, cis = library.create_performance_profile(
+            scores, PROFILE_TAUS, custom_profile_func=score_distribution, reps=BOOTSTRAP_REPS)
+    plot_utils.plot_performance_profiles(
+        prof, PROFILE_TAUS, performance_profile_cis=cis, ax=ax,
+        colors={k: colors[k] for k in prof}, labelsize="medium", ticklabelsize="medium",
+        legend=True, legendsize=8, wrect=5, hrect=5,
+        xlabel=rf"normalised final return {normalised(lo, hi)} ($\tau$)",
+        ylabel=r"fraction of seeds with score > $\tau$")
+
+
+def profiles(groups: dict, out: Path) -> list[Path]:
+    """One figure of performance profiles per game (``profile-<game>.png``/``.svg``), one panel
+    per setting as :func:`figures`: score = each seed's final test return, normalised by the
+    game's ``return_range``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    for game in sorted({g for g, _, _ in groups}):
+        finals = final_returns(groups, game)
+        lo, hi = return_range(game, finals)
+        colors = {v: f"C{i % 10}" for i, v in enumerate(sorted({v for _, v, _ in finals}))}
+        settings = sorted({st for _, _, st in finals})
+        fig, axes = plt.subplots(1, len(settings), figsize=(5 * len(settings) + 1, 4),
+                                 sharey=True, squeeze=False)
+        for ax, setting in zip(axes[0], settings, strict=True):
+            scores = {v: (np.asarray(f, float).reshape(-1, 1) - lo) / (hi - lo)
+                      for (_, v, st), f in finals.items() if st == setting}
+            profile_panel(ax, scores, colors, lo, hi)
+            ax.set_title(f"{game} {setting}".strip())
+        written += save(fig, out / f"profile-{game}")
+    return written
+
+
+def notes(groups: dict) -> str:
+    """What report.md's statistics are, and each game's normalisation in ``profile-<game>``."""
+    ranges = []
+    for game in sorted({g for g, _, _ in groups}):
+        lo, hi = return_range(game, final_returns(groups, game))
+        ranges.append(f"{game}: {normalised(lo, hi)}")
+    return (f"\nIQM: the 25% trimmed mean over seeds; its 95% CI, the curves' `--band ci` and the "
+            f"performance profiles' bands are rliable's stratified percentile bootstrap "
+            f"({BOOTSTRAP_REPS} resamples, seed {BOOTSTRAP_SEED}: the same runs give the same "
+            f"numbers). Performance profiles (`profile-<game>.png`): the fraction of seeds whose "
+            f"final test return r, normalised as {'; '.join(ranges)}, exceeds tau.\n")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -241,8 +407,9 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     groups = load(args.runs)
     table = summarise(groups, paper_columns=not args.no_paper)
-    (out / "report.md").write_text("# offzero report\n\n" + markdown(table))
+    (out / "report.md").write_text("# offzero report\n\n" + markdown(table) + notes(groups))
     figures(groups, out, band=args.band, window=args.smooth)
+    profiles(groups, out)
     print(out)
     return 0
 

@@ -35,6 +35,45 @@ def test_iqm_and_bootstrap_known_answers():
     assert lo < report.iqm(np.arange(10.0)) < hi
 
 
+def test_bootstrap_is_rliables_and_reproducible():
+    """The intervals are rliable's stratified bootstrap; rliable draws from numpy's global RNG
+    (its random_state is not used by its sampler), which report.seeded fixes and restores."""
+    from rliable import library, metrics
+
+    x = np.random.default_rng(1).normal(size=10)
+    np.random.seed(123)
+    before = np.random.get_state()[1].copy()
+    ci = report.bootstrap_ci(x)
+    np.testing.assert_array_equal(np.random.get_state()[1], before)  # the caller's RNG is kept
+    assert report.bootstrap_ci(x) == ci
+    np.random.seed(report.BOOTSTRAP_SEED)
+    _, want = library.get_interval_estimates(
+        {"x": x[:, None]}, lambda s: np.array([metrics.aggregate_iqm(s)]),
+        reps=report.BOOTSTRAP_REPS)
+    np.testing.assert_allclose(ci, want["x"][:, 0])
+    assert report.bootstrap_ci(x, seed=1) != ci
+
+
+def test_profile_function_is_rliables_score_distribution():
+    from rliable import library
+
+    scores = {"a": np.random.default_rng(2).uniform(size=(7, 1)), "b": np.full((3, 1), 0.5)}
+    with report.seeded():
+        ours = library.create_performance_profile(
+            scores, report.PROFILE_TAUS, custom_profile_func=report.score_distribution, reps=200)
+    with report.seeded():
+        default = library.create_performance_profile(scores, report.PROFILE_TAUS, reps=200)
+    for got, want in zip(ours, default, strict=True):
+        for k in scores:
+            np.testing.assert_allclose(got[k], want[k])
+    # b: every seed at 0.5 -> the fraction above tau is 1 below 0.5 and 0 from 0.5 on
+    np.testing.assert_array_equal(ours[0]["b"], (report.PROFILE_TAUS < 0.5).astype(float))
+    # the normalisation: a paper game's return range, else that of the final returns reported
+    assert report.return_range("minigrid-4", {}) == (0.0, 10.0)
+    assert report.return_range("pgx:connect_four", {"a": [1.0, -1.0], "b": [0.0]}) == (-1.0, 1.0)
+    assert report.return_range("navix:x", {"a": [3.0, 3.0]}) == (3.0, 4.0)
+
+
 def test_report_table_and_figures(tmp_path):
     _write_run(tmp_path / "a", "cartpole", "muzero",
                {0: [100, 200, 300], 1: [50, 190, 250]})
@@ -48,8 +87,39 @@ def test_report_table_and_figures(tmp_path):
     assert "steps until solved (195): 200 (paper 4148)" in text
     # minigrid-6 decay: finals 10, 8 -> 9.00 ± 1.00 vs the paper's 9.18
     assert "| minigrid-6 | decay | 2 | 9.00 ± 1.00 |" in text and "| -0.18 |" in text
-    for name in ("curves-cartpole.png", "curves-cartpole.svg", "curves-minigrid-6.png"):
+    for name in ("curves-cartpole.png", "curves-cartpole.svg", "curves-minigrid-6.png",
+                 "profile-cartpole.png", "profile-cartpole.svg", "profile-minigrid-6.svg"):
         assert (out / name).stat().st_size > 1000
+    assert "normalised as cartpole: r / 500; minigrid-6: r / 10" in text
+    # the same runs give the same report (every bootstrap starts from BOOTSTRAP_SEED)
+    again = tmp_path / "again"
+    assert report.main([str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(again)]) == 0
+    assert (again / "report.md").read_text() == text
+
+
+def test_band_smoothing_and_no_paper_options(tmp_path):
+    _write_run(tmp_path / "a", "tictactoe", "decay", {0: [0, 10, 20, 20], 1: [0, 0, 10, 20]})
+    out = tmp_path / "out"
+    assert report.main([str(tmp_path / "a"), "--out", str(out), "--band", "ci", "--smooth", "2",
+                        "--no-paper"]) == 0
+    text = (out / "report.md").read_text()
+    assert "| tictactoe | decay | 2 | 20.00 ± 0.00 |" in text and "| — | — |" in text
+    assert "tictactoe: r / 20" in text
+    for name in ("curves-tictactoe.svg", "profile-tictactoe.png"):
+        assert (out / name).stat().st_size > 1000
+
+
+def test_cartpole_solved_over_the_last_100_episodes(tmp_path):
+    """4 test episodes per evaluation (the preset): 25 evaluations make 100 episodes. Seed 0:
+    20 evaluations at 0, then 500; seed 1: 300 throughout. The seeds' mean of the last 100
+    episodes is first >= 195 at the 25th evaluation, (100 + 300) / 2 = 200, step 2500; 475 is
+    never reached. One evaluation's seed mean got to 250 at the 21st (step 2100)."""
+    _write_run(tmp_path / "a", "cartpole", "muzero", {0: [0] * 20 + [500] * 10, 1: [300] * 30})
+    (row,) = report.summarise(report.load([tmp_path / "a"]))
+    assert row["solved"] == 2100
+    assert row["solved_episodes"] == {195: (2500, 2), 475: (None, 0)}
+    assert ("mean of the last 100 test episodes >= 195: step 2500 (2/2 seeds), >= 475: never "
+            "(0/2 seeds)") in report.markdown([row])
 
 
 def test_differently_configured_runs_get_separate_rows(tmp_path):

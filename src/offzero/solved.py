@@ -51,24 +51,31 @@ def first_step(steps, values, threshold: float) -> int | None:
     return int(np.asarray(steps)[hit[0]]) if len(hit) else None
 
 
+def solved_over_episodes(series: list[list[dict]], threshold: float, episodes: int,
+                         window: int = WINDOW_EPISODES) -> tuple[list[int | None], int | None]:
+    """``(per_series, across)`` for runs ``series`` (each a list of ``metrics.csv`` rows with
+    ``train_step`` and ``eval_return``, in eval order): the train step of the first evaluation
+    after which the mean of the last ``window`` test episodes is >= ``threshold``, and the
+    mean train step of the first evaluation index at which the mean over the series of that
+    figure is (the last ``window`` episodes of every series together). ``None``: never."""
+    means = [last_episodes_mean([r["eval_return"] for r in e], episodes, window) for e in series]
+    per = [first_step([r["train_step"] for r in e], m, threshold)
+           for e, m in zip(series, means, strict=True)]
+    if not series:
+        return per, None
+    n = min(len(e) for e in series)
+    mean = np.mean([m[:n] for m in means], axis=0)
+    steps = np.mean([[r["train_step"] for r in e[:n]] for e in series], axis=0)
+    return per, first_step(steps, mean, threshold)
+
+
 def steps_until_solved_episodes(rows: list[dict], threshold: float, episodes: int,
                                 window: int = WINDOW_EPISODES) -> dict:
-    """Per seed: the train step of the first evaluation after which the mean of the seed's last
-    ``window`` test episodes is >= ``threshold``. Across seeds: the mean train step of the first
-    evaluation index at which the mean over seeds of that figure is >= ``threshold`` (the mean
-    of the last ``window`` episodes of every seed together). ``None`` where never reached.
-    ``rows``: ``metrics.csv`` rows (``seed``, ``train_step``, ``eval_return``) in eval order."""
+    """:func:`solved_over_episodes` of each seed of ``rows`` (``metrics.csv`` rows with
+    ``seed``, ``train_step``, ``eval_return``, in eval order), as ``summary.json`` has it:
+    ``per_seed`` (seed -> step or ``None``) and ``across_seeds``."""
     seeds = sorted({r["seed"] for r in rows})
-    evals = [[r for r in rows if r["seed"] == s] for s in seeds]
-    per_seed, means = {}, []
-    for s, e in zip(seeds, evals, strict=True):
-        m = last_episodes_mean([r["eval_return"] for r in e], episodes, window)
-        per_seed[str(int(s))] = first_step([r["train_step"] for r in e], m, threshold)
-        means.append(m)
-    across = None
-    if evals:
-        n = min(len(e) for e in evals)
-        mean = np.mean([m[:n] for m in means], axis=0)
-        steps = np.mean([[r["train_step"] for r in e[:n]] for e in evals], axis=0)
-        across = first_step(steps, mean, threshold)
-    return dict(per_seed=per_seed, across_seeds=across)
+    per, across = solved_over_episodes([[r for r in rows if r["seed"] == s] for s in seeds],
+                                       threshold, episodes, window)
+    return dict(per_seed={str(int(s)): p for s, p in zip(seeds, per, strict=True)},
+                across_seeds=across)
