@@ -128,8 +128,9 @@ def test_differently_configured_runs_get_separate_rows(tmp_path):
     _write_run(tmp_path / "a", "minigrid", "m0off", {0: [0, 10], 1: [0, 6]}, n=3, **common)
     _write_run(tmp_path / "b", "minigrid", "m0off", {0: [0, 0], 1: [0, 2]}, n=3,
                **dict(common, offpolicy_clone="after"))
-    _write_run(tmp_path / "c", "minigrid", "muzero", {0: [5, 10]}, n=3,
-               seeds=1)  # seeds differ by design: no split; a missing key takes its default
+    _write_run(tmp_path / "c", "minigrid", "muzero", {0: [5, 10]}, n=3, seeds=1,
+               tensorboard=True)  # seeds and logging differ by design: no split; a missing
+    # key takes its default
     assert report.main([str(tmp_path / d) for d in "abc"]) == 0
     text = (tmp_path / "a" / "report" / "report.md").read_text()
     assert "| minigrid-3 | m0off [offpolicy_clone=before] | 2 | 8.00 ± 2.00 |" in text

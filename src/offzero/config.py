@@ -119,6 +119,7 @@ class Config:
     opponent: str | None = None  # 2-player test opponent: expert random minimax (tictactoe) ply1..ply4
     eval_second: bool = False  # two-player envs: also eval_episodes test games with MuZero second
     checkpoint_every: int = 5000  # train steps between checkpoints (and one at the end)
+    tensorboard: bool = False  # also write TensorBoard event files beside metrics.csv (extra .[tensorboard])
     devices: int = 0  # devices to shard the seed/variant axis over (0 = all visible)
     cpu_devices: int = 0  # single-threaded CPU devices for the runs (0 = auto, 1 = XLA's one)
 

@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from offzero import tblog
 from offzero.checkpoint import CheckpointError, Checkpoints
 from offzero.config import Config, base_weights, resolve, updates_per_move, user_keys
 from offzero.distributed import is_primary, multi_process, put_global, to_host
@@ -172,6 +173,8 @@ def run_experiment(
     the run with a ``WriteError`` and leaves the files written before as they were.
     """
     start = time.perf_counter()
+    if cfg.tensorboard:
+        tblog.check_installed()  # before anything is written
     trainer = make_train(cfg)
     runs = instances(cfg, variants)
     sharding = run_sharding(cfg, len(runs))
@@ -185,7 +188,7 @@ def run_experiment(
         loop = _Loop(cfg, trainer, runs, keys, sharding, run, checkpoints, progress, start,
                      time.perf_counter() - start)
         # Only process 0 writes files; the others run the same calls (see offzero.distributed).
-        metrics = MetricsFile(out_dir / "metrics.csv", rows) if is_primary() else None
+        metrics = _open_logs(cfg, out_dir, rows) if is_primary() else None
         try:
             call, state = _host_loop(loop, state, call, rows, metrics)
         finally:
@@ -203,6 +206,19 @@ def run_experiment(
     if is_primary():
         write_atomic(out_dir / "summary.json", json.dumps(summary, indent=2))
     return summary
+
+
+def _open_logs(cfg: Config, out_dir: Path, rows: list[dict]):
+    """``metrics.csv`` starting from ``rows``, and with ``cfg.tensorboard`` the event files too
+    (:mod:`offzero.tblog`: the points of ``rows`` they lack are written now)."""
+    metrics = MetricsFile(out_dir / "metrics.csv", rows)
+    if not cfg.tensorboard:
+        return metrics
+    try:
+        return tblog.Logs(metrics, tblog.EventLog(out_dir / tblog.DIRNAME, rows))
+    except BaseException:
+        metrics.close()
+        raise
 
 
 def _start_up(trainer: Trainer, arrays: tuple, sharding) -> tuple[jax.Array, TrainState, Callable]:

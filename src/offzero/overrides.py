@@ -14,6 +14,7 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from offzero.config import Config, ConfigError, resolve, user_keys
+from offzero.tblog import check_installed
 
 
 def parse_overrides(args: list[str], extra_keys: dict[str, object] | None = None):
@@ -42,7 +43,10 @@ def parse_overrides(args: list[str], extra_keys: dict[str, object] | None = None
         cfg = OmegaConf.to_object(merged)
     except OmegaConfBaseException as err:
         raise ConfigError(_one_line(err)) from None
-    return resolve(cfg), extras
+    cfg = resolve(cfg)
+    if cfg.tensorboard:  # before anything is written: the writer is an optional extra
+        check_installed()
+    return cfg, extras
 
 
 def convert_value(key: str, value: str, default: object):
