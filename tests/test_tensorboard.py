@@ -83,7 +83,7 @@ def test_reopened_log_adds_only_the_points_that_are_missing(tmp_path):
     log.append(rows[:12])  # evaluations 0..2 of all four series
     log.close()
     cut = next((tmp_path / "decay" / "seed_1").glob("events.out.tfevents.*"))
-    cut.write_bytes(cut.read_bytes()[:-9])  # the last scalar of decay/seed_1 torn
+    cut.write_bytes(cut.read_bytes()[:-9])  # the last record of decay/seed_1 torn
     log = EventLog(tmp_path, rows[:8])  # resumed from the checkpoint after evaluation 1
     log.append(rows[8:])  # evaluations 2..4 again: 2 is in the files, but for the torn record
     log.close()

@@ -22,6 +22,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import struct
+import time
 from pathlib import Path
 
 from offzero.config import ConfigError
@@ -81,7 +82,11 @@ def written_points(directory: Path) -> set[tuple[str, int]]:
 
 class EventLog:
     """The event files under ``root``; ``rows`` (the ``metrics.csv`` rows the run starts from)
-    are written at once where they are missing, then :meth:`append` adds each call's rows."""
+    are written at once where they are missing, then :meth:`append` adds each call's rows.
+
+    One event (a record) per row and series, holding that row's scalars, written and flushed
+    synchronously by tensorboardX's ``EventsWriter`` (its ``SummaryWriter`` queues events for
+    a thread, two threads per directory, and its ``flush`` does not wait for that queue)."""
 
     def __init__(self, root: Path, rows: list[dict]):
         self.root = Path(root)
@@ -91,26 +96,32 @@ class EventLog:
 
     def _writer(self, directory: Path):
         if directory not in self._writers:
-            from tensorboardX import SummaryWriter
+            from tensorboardX.event_file_writer import EventsWriter
 
-            # tensorboardX names a file by the second and host: the suffix keeps a file of a
-            # second writer in the same second from replacing the first one's
-            n = len(list(directory.glob(_EVENTS))) if directory.is_dir() else 0
-            self._writers[directory] = SummaryWriter(str(directory), flush_secs=3600,
-                                                     filename_suffix=f".{os.getpid()}.{n}")
+            directory.mkdir(parents=True, exist_ok=True)
+            # tensorboardX names a file by the second and the host: the suffix keeps the file of
+            # a second writer in the same second from replacing the first one's
+            n = len(list(directory.glob(_EVENTS)))
+            self._writers[directory] = EventsWriter(str(directory / "events"),
+                                                    filename_suffix=f".{os.getpid()}.{n}")
         return self._writers[directory]
 
     def append(self, rows: list[dict]) -> None:
         """Writes the scalars of ``rows`` that the directory does not hold yet, then flushes."""
+        from tensorboardX.proto.event_pb2 import Event
+        from tensorboardX.proto.summary_pb2 import Summary
+
         for row in rows:
             directory = series_dir(self.root, row)
             if directory not in self._seen:
                 self._seen[directory] = written_points(directory) if directory.is_dir() else set()
             seen, step = self._seen[directory], int(row["train_step"])
-            new = [(k, float(v)) for k, v in row.items() if k not in NOT_SCALARS and (k, step) not in seen]
-            for tag, value in new:
-                self._writer(directory).add_scalar(tag, value, step)
-                seen.add((tag, step))
+            new = [Summary.Value(tag=k, simple_value=float(v)) for k, v in row.items()
+                   if k not in NOT_SCALARS and (k, step) not in seen]
+            if new:
+                self._writer(directory).write_event(
+                    Event(wall_time=time.time(), step=step, summary=Summary(value=new)))
+                seen.update((v.tag, step) for v in new)
         for writer in self._writers.values():
             writer.flush()
 
