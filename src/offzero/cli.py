@@ -168,7 +168,12 @@ def parse_config(argv: list[str]) -> Config:
     against the dataclass, every value against its type (OmegaConf) and its metadata, then the
     game's preset filled in and the keys checked together (:func:`offzero.config.resolve`)."""
     check_known(argv, Config)
-    return resolve(typed(Config, argv))
+    cfg = resolve(typed(Config, argv))
+    if cfg.tensorboard:  # before anything is written: the writer is an optional extra
+        from offzero.tblog import check_installed
+
+        check_installed()
+    return cfg
 
 
 def run_dir_argument(argv: list[str]) -> tuple[Path, list[str]]:

@@ -210,6 +210,9 @@ class Config:
     seed: int = key(0, "first seed; seed i uses PRNGKey(seed + i)", group="runner", ge=0)
     checkpoint_every: int = key(5000, "train steps between checkpoints (and one at the end)",
                                 group="runner", ge=1, units="train steps")
+    tensorboard: bool = key(False, "also write TensorBoard event files beside metrics.csv, one "
+                            "series per variant and seed (the extra .[tensorboard])",
+                            group="runner")
     devices: int = key(0, "devices to shard the seed/variant axis over (0 = all visible)",
                        group="runner", ge=0)
     cpu_devices: int = key(0, "single-threaded CPU devices for the runs (0 = auto, 1 = XLA's one)",

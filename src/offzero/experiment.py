@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from offzero import tblog
 from offzero.checkpoint import CheckpointError, Checkpoints
 from offzero.config import Config, base_weights, config_to_dict, resolve, updates_per_move, user_keys
 from offzero.distributed import is_primary, multi_process, put_global, to_host
@@ -41,6 +42,7 @@ from offzero.rundir import (
     run_state,
     write_atomic,
 )
+from offzero.solved import WINDOW_EPISODES, steps_until_solved_episodes
 from offzero.train import Trainer, TrainState, decay_mask, make_train
 
 SOLVED_THRESHOLDS = (195.0, 475.0)
@@ -170,6 +172,8 @@ def run_experiment(
     the run with a ``WriteError`` and leaves the files written before as they were.
     """
     start = time.perf_counter()
+    if cfg.tensorboard:
+        tblog.check_installed()  # before anything is written
     trainer = make_train(cfg)
     runs = instances(cfg, variants)
     sharding = run_sharding(cfg, len(runs))
@@ -183,7 +187,7 @@ def run_experiment(
         loop = _Loop(cfg, trainer, runs, keys, sharding, run, checkpoints, progress, start,
                      time.perf_counter() - start)
         # Only process 0 writes files; the others run the same calls (see offzero.distributed).
-        metrics = MetricsFile(out_dir / "metrics.csv", rows) if is_primary() else None
+        metrics = _open_logs(cfg, out_dir, rows) if is_primary() else None
         try:
             call, state = _host_loop(loop, state, call, rows, metrics)
         finally:
@@ -201,6 +205,19 @@ def run_experiment(
     if is_primary():
         write_atomic(out_dir / "summary.json", json.dumps(summary, indent=2))
     return summary
+
+
+def _open_logs(cfg: Config, out_dir: Path, rows: list[dict]):
+    """``metrics.csv`` starting from ``rows``, and with ``cfg.tensorboard`` the event files too
+    (:mod:`offzero.tblog`: the points of ``rows`` they lack are written now)."""
+    metrics = MetricsFile(out_dir / "metrics.csv", rows)
+    if not cfg.tensorboard:
+        return metrics
+    try:
+        return tblog.Logs(metrics, tblog.EventLog(out_dir / tblog.DIRNAME, rows))
+    except BaseException:
+        metrics.close()
+        raise
 
 
 def _start_up(trainer: Trainer, arrays: tuple, sharding) -> tuple[jax.Array, TrainState, Callable]:
@@ -562,6 +579,10 @@ def _summarise_variant(cfg: Config, rows: list[dict]) -> dict:
     if cfg.env == "cartpole" or cfg.env == "gymnax:CartPole-v1":
         out["steps_until_solved"] = {
             str(int(t)): steps_until_solved(rows, t) for t in SOLVED_THRESHOLDS}
+        # gym's definition: the mean of the last 100 test episodes (offzero.solved)
+        out[f"steps_until_solved_{WINDOW_EPISODES}_episodes"] = {
+            str(int(t)): steps_until_solved_episodes(rows, t, cfg.eval_episodes)
+            for t in SOLVED_THRESHOLDS}
     for key in TWO_PLAYER_SUMMARY:  # two-player games (and the per-side ones of eval_second)
         if rows and key in rows[-1]:
             vals = [by_seed[s][-1][key] for s in seeds]
