@@ -59,3 +59,33 @@ def test_unroll_shapes_and_hidden_gradient_halved():
     out = unroll(net, params, s0, actions)
     assert out.policy_logits.shape == (2, 3, 2) and out.value_logits.shape == (2, 3, 7)
     np.testing.assert_array_equal(out.reward_logits[:, 0], 0.0)
+
+
+def test_unroll_halves_the_hidden_state_gradient_at_every_step(monkeypatch):
+    """Through k dynamics steps the gradient reaching s0 from step k's prediction is 0.5**k of
+    the unscaled one, and from step k's reward (read before that step's halving) 0.5**(k-1)."""
+    from offzero import loss
+
+    net = MuZeroNet(num_actions=2, encoding_size=4, support_size=3)
+    params = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 3)), jnp.zeros((1,), jnp.int32))
+    s0 = net.apply(params, jnp.ones((2, 3)) * jnp.array([[0.3], [-0.7]]), method=MuZeroNet.represent)
+    actions = jnp.array([[0, 1, 0], [0, 0, 1]])
+    probe = jax.random.normal(jax.random.PRNGKey(1), (1, 7))
+
+    def grads():
+        out = {}
+        for k in (1, 2):
+            for name in ("value_logits", "reward_logits"):
+                def f(s, k=k, name=name):
+                    return jnp.sum(getattr(unroll(net, params, s, actions), name)[:, k] * probe)
+
+                out[name, k] = jax.grad(f)(s0)
+        return out
+
+    scaled = grads()
+    monkeypatch.setattr(loss, "scale_gradient", lambda x, scale: x)
+    plain = grads()
+    for (name, k), g in scaled.items():
+        factor = 0.5 ** (k if name == "value_logits" else k - 1)
+        assert float(jnp.abs(plain[name, k]).max()) > 1e-6, (name, k)  # a gradient to compare
+        np.testing.assert_allclose(g, factor * plain[name, k], rtol=1e-5, atol=1e-7, err_msg=f"{name} {k}")
