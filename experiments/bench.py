@@ -46,6 +46,9 @@ def split_sections(argv: list[str]) -> tuple[list[str], list[str]]:
             rest.append("quick=true")
         elif "=" in arg:
             rest.append(arg)
+        elif arg.startswith("--"):
+            raise ConfigError(f"'{arg}': keys are key=value, named after their section (out=FILE, "
+                              "train_seeds=1,10, ...); --quick is the one flag (see --help)")
         elif arg == "all":
             names.extend(SECTIONS)
         elif arg in SECTIONS:

@@ -56,7 +56,6 @@ from bench_sections.common import (
     progress_counts,
     watch,
 )
-
 from offzero.config import key
 
 ABOUT = "offzero vs mujax 0.1.3 (pip's MuZero) on CartPole: train and env steps/s, same budget"
@@ -169,7 +168,9 @@ def run_mujax(python: Path, budget: float) -> tuple[dict[str, Any], Watched]:
                       kill_after=budget + SHUTDOWN_S)
     result = parse_mujax([ln for _, ln in child.lines])
     result.update(command="mujax " + " ".join(args).replace(tmp, "TMP"),
-                  peak_rss_mb=child.peak_rss_mb, wall_s=child.wall_s)
+                  peak_rss_mb=child.peak_rss_mb, wall_s=child.wall_s,
+                  driver_records=[ln.strip() for _, ln in child.lines if ln.startswith("PEERS ")],
+                  log_tail=[ln.rstrip() for _, ln in child.lines[-12:]])
     return result, child
 
 
@@ -179,7 +180,9 @@ def run_offzero(budget: float) -> tuple[dict[str, Any], Watched]:
         child = watch(cmd, dict(os.environ, OFFZERO_COMPILE_CACHE="off"), kill_after=budget)
     result = parse_offzero(child.lines, budget)
     result.update(command="python experiments/run.py env=cartpole seeds=1 (OFFZERO_COMPILE_CACHE=off)",
-                  peak_rss_mb=child.peak_rss_mb, wall_s=child.wall_s)
+                  peak_rss_mb=child.peak_rss_mb, wall_s=child.wall_s,
+                  progress_lines=[[round(t, 3), ln.rstrip()] for t, ln in child.lines
+                                  if progress_counts(ln) or "] compiled in " in ln])
     return result, child
 
 
