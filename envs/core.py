@@ -156,7 +156,7 @@ class AutoReset:
 
     ``step_from(state, action, fresh)`` is the same with the new episode's start state given:
     callers that batch many envs can draw start states less often than every step (resets are
-    the most expensive part of a vmapped Cartpole step), see ``experiments/bench.py``.
+    the most expensive part of a vmapped Cartpole step), see ``experiments/bench_sections/envs.py``.
     """
 
     def __init__(self, env: Env):

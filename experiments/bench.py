@@ -8,7 +8,7 @@ and each section's peak RSS is its own); so are several named sections. ``--quic
 ``quick=true``) makes every section short. A section's keys are named after it
 (``train_seeds=1,10``); a key of a section that is not run is an error.
 
-    python experiments/bench.py --quick out=/tmp/q.json
+    python experiments/bench.py --quick out=quick.json
     python experiments/bench.py train train_games=cartpole train_seeds=1,10 train_cpu_devices=2
     python experiments/bench.py pool pool_files=a.json,b.json out=pooled.json
 """
