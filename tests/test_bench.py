@@ -148,3 +148,20 @@ def test_pool_reads_the_committed_benchmark_files():
         assert new["ten_seeds_aggregate"] == pytest.approx(old["ten_seeds_aggregate"])
     for path in BENCHMARKS.rglob("*.json"):  # every committed file reads (train sections or none)
         pool.train_reps([str(path)])
+
+
+def test_peers_says_in_one_line_when_pip_cannot_install_mujax(monkeypatch, tmp_path, capsys):
+    class Failed:
+        returncode, stdout = 1, ""
+        stderr = ("WARNING: Retrying ...\nERROR: Could not find a version that satisfies the "
+                  "requirement mujax==0.1.3\n")
+
+    monkeypatch.setattr(peers.subprocess, "run", lambda cmd, **kw: Failed())
+    with pytest.raises(peers.PeerError, match="could not install mujax==0.1.3 .*Could not find"):
+        peers.ensure_mujax(tmp_path / "side")
+    keys, common_keys = peers.Keys(peers_dir=str(tmp_path / "side")), common.CommonKeys(
+        out=str(tmp_path / "b.json"))
+    assert peers.main(keys, common_keys) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: could not install mujax==0.1.3")
+    assert not (tmp_path / "b.json").exists()

@@ -96,14 +96,14 @@ def ensure_mujax(venv: Path) -> Path:
     if python.exists() and subprocess.run(probe, capture_output=True).returncode == 0:
         return python
     print(f"installing {MUJAX} into {venv} (first use)", flush=True)
-    steps = ([sys.executable, "-m", "venv", str(venv)],
-             [str(python), "-m", "pip", "install", "-q", MUJAX])
-    for cmd in steps:
+    steps = (("python -m venv", [sys.executable, "-m", "venv", str(venv)]),
+             ("pip install", [str(python), "-m", "pip", "install", "-q", MUJAX]))
+    for step, cmd in steps:
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
             said = [ln for ln in (done.stderr + done.stdout).splitlines()
                     if ln.strip() and not ln.startswith("WARNING")]
-            raise PeerError(f"could not install {MUJAX} into {venv} ({' '.join(cmd[-2:])}): "
+            raise PeerError(f"could not install {MUJAX} into {venv} ({step}): "
                             + (said[-1] if said else f"exit {done.returncode}"))
     return python
 
