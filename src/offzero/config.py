@@ -64,6 +64,7 @@ class Config:
     search: str = "muzero"  # muzero (pUCT, visit-count targets) | gumbel (mctx.gumbel_muzero_policy)
     num_envs: int | None = None  # parallel self-play environments per seed
     train_ratio: float | None = None  # train steps per environment step
+    actor_lag: int = 0  # self-play's params refreshed every this many updates (0..lag-1 old); 0 = current
     num_simulations: int | None = None  # MCTS simulations per move
     discount: float | None = None  # reward discount (1 for TicTacToe)
     dirichlet_alpha: float | None = None  # root Dirichlet noise concentration
@@ -301,6 +302,7 @@ def _validate(c: Config) -> None:
                 "eval_episodes", "lr_decay_steps", "extension_simulations", "checkpoint_every"):
         _check(getattr(c, key) >= 1, f"{key}={getattr(c, key)} is out of range; allowed: >= 1")
     _check(c.seed >= 0, f"seed={c.seed} is out of range; allowed: >= 0")
+    _check(c.actor_lag >= 0, f"actor_lag={c.actor_lag} is out of range; allowed: >= 0 (0 = current)")
     _check(c.devices >= 0, f"devices={c.devices} is out of range; allowed: >= 0 (0 = all)")
     _check(c.cpu_devices >= 0,
            f"cpu_devices={c.cpu_devices} is out of range; allowed: >= 0 (0 = auto, 1 = off)")

@@ -11,6 +11,10 @@ A move (the paper's Algorithm 2, for E games at once) is
 4. write the position (and those targets) into the replay buffer; close finished games and
    start new ones in their slots.
 
+Steps 1 and 3 use the state's acting parameters (``TrainState.params_for_acting``): the current
+ones, or with ``actor_lag > 0`` a copy refreshed every ``actor_lag`` updates, as an asynchronous
+actor's would be (:func:`offzero.train.make_actor_refresh`).
+
 Everything is pure and written for one seed; the trainer vmaps it over seeds.
 """
 
@@ -99,15 +103,15 @@ def make_self_play(cfg: Config, env: Any, net: Network, policy: SearchPolicy) ->
 
     def move(ts: TrainState, key):
         k_search, k_act, k_reset, k_sim = jax.random.split(key, 4)
-        state = ts.env_state
-        out = policy.search(ts.params, k_search, state.observation, state.legal_action_mask, True)
+        state, params = ts.env_state, ts.params_for_acting()
+        out = policy.search(params, k_search, state.observation, state.legal_action_mask, True)
         action = policy.act(k_act, out, temperature_at(cfg, ts.train_step))
         nxt = v_step(state, action)
         # The clone starts from s_t, before the real action (docs/decisions.md,
         # "Where the clone starts"), or from s_t+1 as the paper's Algorithm 2 is printed (one step
         # late; kept to reproduce its numbers).
         clone = state if cfg.offpolicy_clone == "before" else nxt
-        sim, stats = (None, {}) if simulated is None else simulated(ts.params, k_sim, out, clone)
+        sim, stats = (None, {}) if simulated is None else simulated(params, k_sim, out, clone)
         buf = replay.write_step(
             ts.buffer, ts.slots, state.step_count, jnp.ones((E,), bool), state.observation,
             action, nxt.reward, root_value(out.search_tree), out.action_weights,

@@ -30,3 +30,23 @@ class TrainState:
     env_steps: jax.Array  # [] environment steps taken
     weights: jax.Array  # [4] starting (alpha, beta, gamma, delta)
     decay: jax.Array  # [4] 1.0 where that weight follows the game's decay schedule, else 0.0
+
+    def params_for_acting(self) -> Any:
+        """The parameters self-play searches and builds the simulated targets with."""
+        return self.params
+
+
+@struct.dataclass
+class ActorTrainState(TrainState):
+    """The state of a run with ``actor_lag > 0``: self-play acts with ``acting_params``, a copy of
+    ``params`` refreshed every ``actor_lag`` updates (:func:`offzero.train.make_actor_refresh`).
+
+    A subclass rather than a field set to ``None`` at ``actor_lag=0``, so the state, and every
+    checkpoint, of a run without the key has exactly the layout it had before the key existed
+    (orbax refuses a target tree with a ``None`` field that the checkpoint lacks).
+    """
+
+    acting_params: Any
+
+    def params_for_acting(self) -> Any:
+        return self.acting_params

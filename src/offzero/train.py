@@ -12,7 +12,9 @@ and written for one seed; the caller vmaps them over seeds (and variants) and ji
 A *move* is one lock-step step of the ``num_envs`` self-play games (:mod:`offzero.selfplay`)
 followed by ``train_ratio * num_envs`` train steps (:mod:`offzero.learner`), so the ratio of
 train steps to env steps is fixed; test games are :mod:`offzero.testgames`, the schedules
-:mod:`offzero.schedules` and the search :mod:`offzero.policies`.
+:mod:`offzero.schedules` and the search :mod:`offzero.policies`. Self-play acts with the current
+parameters, or with ``actor_lag > 0`` with a copy refreshed every ``actor_lag`` updates
+(:func:`make_actor_refresh`); test games always use the current ones.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from offzero.offpolicy import OffPolicyTargets
 from offzero.policies import PolicyFactory, SearchPolicy, make_policy
 from offzero.schedules import decay_mask, lr_schedule, temperature_at, weights_at
 from offzero.selfplay import make_self_play, offpolicy_enabled
-from offzero.state import TrainState
+from offzero.state import ActorTrainState, TrainState
 from offzero.testgames import make_evaluate, make_test_move
 
 __all__ = [
@@ -79,14 +81,43 @@ def make_init(cfg: Config, env: Any, net: Network, tx, uses_offpolicy: bool) -> 
         buffer, slots = replay.allocate(buffer, jnp.ones((E,), bool))
         weights = jnp.asarray(base_weights(cfg), jnp.float32) if weights is None else weights
         decay = decay_mask(cfg) if decay is None else decay
-        return TrainState(
+        fields = dict(
             params=params, opt_state=tx.init(params), buffer=buffer,
             env_state=jax.vmap(env.reset)(jax.random.split(k_env, E)), slots=slots, key=key,
             train_step=jnp.zeros((), jnp.int32), env_steps=jnp.zeros((), jnp.int32),
             weights=jnp.asarray(weights, jnp.float32), decay=jnp.asarray(decay, jnp.float32),
         )
+        if cfg.actor_lag > 0:  # self-play's own copy, refreshed by make_actor_refresh
+            return ActorTrainState(**fields, acting_params=params)
+        return TrainState(**fields)
 
     return init
+
+
+def make_actor_refresh(cfg: Config, train_step: Callable) -> Callable:
+    """``train_step`` followed by the refresh of the acting parameters (``actor_lag``).
+
+    With ``cfg.actor_lag = N > 0``, an update that brings ``train_step`` to a multiple of N
+    copies ``params`` into ``acting_params``, so self-play acts with the parameters of update
+    ``N * floor(train_step / N)``: 0..N-1 updates old, (N-1)/2 on average (the initial ones
+    until update N). This is how muzero-general's actor sees the learner: its trainer shares
+    the weights when ``training_step % checkpoint_interval == 0`` (after the increment) and its
+    self-play worker loads them at the start of each game, two periodic refreshes that make the
+    same sawtooth of ages. A ring buffer of N copies would give an exact, constant lag, which
+    neither of those has, at N times the memory. ``actor_lag=0`` returns ``train_step`` itself:
+    no copy, the program as it was.
+    """
+    lag = cfg.actor_lag
+    if lag == 0:
+        return train_step
+
+    def step(ts: TrainState, key):
+        ts, (metrics, did) = train_step(ts, key)
+        refresh = did & (ts.train_step % lag == 0)
+        acting = jax.tree.map(lambda p, a: jnp.where(refresh, p, a), ts.params, ts.acting_params)
+        return ts.replace(acting_params=acting), (metrics, did)
+
+    return step
 
 
 def make_run(cfg: Config, self_play: Callable, train_step: Callable, moves_per_call: int):
@@ -124,8 +155,8 @@ def make_train(cfg: Config, env: Any = None, policy: PolicyFactory | None = None
     upm = updates_per_move(cfg)
     moves_per_call = max(1, -(-cfg.eval_every // upm))
     init = make_init(cfg, env, net, tx, uses_offpolicy)
-    run = make_run(cfg, make_self_play(cfg, env, net, search),
-                   make_learner(cfg, env, net, tx, uses_offpolicy), moves_per_call)
+    learner = make_actor_refresh(cfg, make_learner(cfg, env, net, tx, uses_offpolicy))
+    run = make_run(cfg, make_self_play(cfg, env, net, search), learner, moves_per_call)
     test_move = make_test_move(cfg, env, search)
     evaluate = make_evaluate(cfg, env, test_move)
     # Training waits for the first finished game, so allow for one longest game of warm-up.
