@@ -38,6 +38,7 @@ SMALL = dict(env="minigrid", n=3, steps=60, eval_every=20, eval_episodes=4, chec
      "resnet_action_plane=onehot needs one action per board cell"),
     (["resnet_batch_norm=true"], "resnet_batch_norm=True applies only to network=resnet"),
     (["cpu_devices=-1"], "cpu_devices=-1 is out of range"),
+    (["actor_lag=-2"], "actor_lag=-2 is out of range; allowed: >= 0"),
     (["seeds=3", "cpu_devices=2"], "cpu_devices=2 does not divide the 3 seeds x variants"),
     (["resume=true"], "resume=true needs out="),
 ])
@@ -256,7 +257,7 @@ def test_saved_config_fills_keys_added_since_as_older_runs_ran(tmp_path):
     today = config_to_dict(resolve(Config(env="tictactoe")))
     added = ("cpu_devices", "network", "resnet_blocks", "resnet_channels",
              "resnet_reduced_channels", "resnet_head_layers", "resnet_batch_norm",
-             "resnet_action_plane")
+             "resnet_action_plane", "actor_lag")
     old = {k: v for k, v in today.items() if k not in added}
     (tmp_path / "config.json").write_text(json.dumps(old))
     saved = saved_config(tmp_path)
