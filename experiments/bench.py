@@ -24,7 +24,6 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench_sections, also under runpy
 
 from bench_sections.common import CommonKeys  # noqa: E402
-
 from offzero.cli import fields_of, guarded, help_text, parse, wants_help  # noqa: E402
 from offzero.config import ConfigError  # noqa: E402
 

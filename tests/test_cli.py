@@ -114,6 +114,7 @@ RUN_BAD = [
      "resnet_action_plane=onehot needs one action per board cell"),
     (["resnet_batch_norm=true"], "resnet_batch_norm=True applies only to network=resnet"),
     (["cpu_devices=-1"], "cpu_devices=-1 is out of range"),
+    (["actor_lag=-2"], "actor_lag=-2 is out of range; allowed: >= 0"),
     (["seeds=3", "cpu_devices=2"], "cpu_devices=2 does not divide the 3 seeds x variants"),
     (["num_processes=2"], "num_processes/process_id need coordinator=host:port"),
     (["resume=true", "out="], "resume=true needs out="),

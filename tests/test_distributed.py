@@ -59,7 +59,7 @@ def test_two_process_run_equals_one_process_run(tmp_path):
     (["num_processes=2"], "need coordinator"),
     (["coordinator=localhost", "num_processes=2"], "host:port"),
     (["coordinator=127.0.0.1:1", "num_processes=2", "process_id=2"], "out of range"),
-    (["coordinator=127.0.0.1:1", "num_processes=x"], "not an integer"),
+    (["coordinator=127.0.0.1:1", "num_processes=x"], "num_processes: Value 'x'"),
 ])
 def test_bad_cluster_keys(tmp_path, keys, message):
     out = tmp_path / "run"
@@ -77,7 +77,7 @@ def test_cluster_run_needs_out():
 
 
 @pytest.mark.parametrize("keys, message", [
-    (["num_processes=x"], "num_processes='x' is not an integer"),
+    (["num_processes=x"], "num_processes: Value 'x' of type 'str' could not be converted"),
     (["coordinator=localhost", "num_processes=2"], "host:port"),
 ])
 def test_sweep_bad_cluster_keys(tmp_path, keys, message):

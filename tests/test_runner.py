@@ -211,7 +211,7 @@ def test_saved_config_fills_keys_added_since_as_older_runs_ran(tmp_path):
     today = config_to_dict(resolve(Config(env="tictactoe")))
     added = ("cpu_devices", "network", "resnet_blocks", "resnet_channels",
              "resnet_reduced_channels", "resnet_head_layers", "resnet_batch_norm",
-             "resnet_action_plane")
+             "resnet_action_plane", "actor_lag")
     old = {k: v for k, v in today.items() if k not in added}
     (tmp_path / "config.json").write_text(json.dumps(old))
     saved = saved_config(tmp_path)

@@ -1,6 +1,7 @@
 """experiments/ttt_probe.py's move classification on hand-built boards (MuZero is X = +1)."""
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -8,6 +9,7 @@ import numpy as np
 spec = importlib.util.spec_from_file_location(
     "ttt_probe", Path(__file__).parents[1] / "experiments" / "ttt_probe.py")
 ttt_probe = importlib.util.module_from_spec(spec)
+sys.modules[spec.name] = ttt_probe  # its keys are a dataclass, which looks its module up
 spec.loader.exec_module(ttt_probe)
 
 # X X . / O O . / . . .   X wins at 2 (a move to 5 blocks O's row, but misses the win).

@@ -54,7 +54,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from bench_sections.common import CommonKeys, command_line, int_list, machine, merge_json, table
-
 from offzero.config import key
 
 ABOUT = "env steps/s: JAX envs vs gymnasium's vectorised CartPole, library envs vs their own step"

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bench_sections.common import CommonKeys, command_line, merge_json, str_list
-
 from offzero.config import ConfigError, key
 
 ABOUT = "medians over the train sections of several bench JSON files"

@@ -39,7 +39,6 @@ from bench_sections.common import (
     str_list,
     watch,
 )
-
 from offzero.config import ENVS, ConfigError, key
 
 ABOUT = "run.py as a user runs it: cold and warm start to the first train step, wall, peak RSS"

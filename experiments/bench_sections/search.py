@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from bench_sections.common import CommonKeys, command_line, int_list, loadavg, machine, merge_json
-
 from offzero.config import key
 
 ABOUT = "searches/s of the compiled search at 5/25/50 simulations"

@@ -38,7 +38,6 @@ from bench_sections.common import (
     peak_rss_mb,
     str_list,
 )
-
 from offzero.config import ConfigError, check_env_name, key
 
 ABOUT = "train/env steps/s of the vmapped training loop per game, variant and seed count"

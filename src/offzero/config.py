@@ -137,6 +137,10 @@ class Config:
                                                     "temperature switches", group="search")
     num_envs: int | None = key(None, "parallel self-play games per seed", group="search", ge=1,
                                units="games")
+    actor_lag: int = key(0, "self-play acts (and builds the off-policy targets) with parameters "
+                         "refreshed every N updates, 0..N-1 old, as muzero-general's asynchronous "
+                         "actors; 0 = the current ones (experiments/results/staleness/)",
+                         group="search", ge=0, units="train updates")
     # Network.
     network: str = key("fc", "fc (muzero-general's fully connected model) or resnet (its "
                        "residual one; the paper's games only)", group="network",
