@@ -97,6 +97,7 @@ def test_lag_1_is_lag_0_and_lag_4_differs():
     assert any(not np.array_equal(a["loss"], b["loss"]) for a, b in zip(m0, m4, strict=True))
 
 
+@pytest.mark.slow
 def test_killed_run_with_a_lag_resumes_to_the_same_numbers(tmp_path):
     """The acting parameters are part of the checkpoint: a run stopped after its first call
     and resumed writes the rows of an uninterrupted one (refreshes fall between checkpoints)."""

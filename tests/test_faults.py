@@ -113,6 +113,7 @@ def test_plan_of_each_state(tmp_path):
         plan_run(cfg, run, True)
 
 
+@pytest.mark.slow
 def test_every_fault_in_turn_then_the_run_ends_as_an_uninterrupted_one(tmp_path, reference,
                                                                       monkeypatch, capsys,
                                                                       fail_write):

@@ -54,6 +54,7 @@ def test_initial_state_compiled_cheaply_is_bit_identical():
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+@pytest.mark.slow
 def test_evaluate_reproduces_the_runs_last_evaluation_and_never_overwrites(tmp_path):
     evaluate = [sys.executable, str(Path(__file__).parents[1] / "experiments" / "evaluate.py")]
     cfg = resolve(Config(**dict(SMALL, env="tictactoe", n=None, steps=40)))

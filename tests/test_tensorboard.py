@@ -99,6 +99,7 @@ def test_reopened_log_adds_only_the_points_that_are_missing(tmp_path):
                 assert [p[1] for p in got[tag]] == pytest.approx([p[1] for p in want[tag]])
 
 
+@pytest.mark.slow
 @needs_extra
 def test_run_killed_and_resumed_has_every_metrics_csv_point_once(tmp_path):
     from offzero.config import Config, resolve

@@ -20,6 +20,7 @@ def _evaluate(cfg, key):
     return trainer, ts, jax.device_get(jax.jit(trainer.evaluate)(ts, key))
 
 
+@pytest.mark.slow
 def test_second_player_games_add_columns_and_leave_the_first_ones_alone():
     key = jax.random.PRNGKey(7)
     _, _, off = _evaluate(resolve(Config(env="tictactoe", **SMALL)), key)
