@@ -21,6 +21,7 @@ a bad argument is answered before it loads.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import os
 import shutil
 import sys
@@ -146,9 +147,13 @@ def check_known(argv: list[str], *schemas) -> None:
     for arg in argv:
         name, sep, _ = arg.partition("=")
         if not sep:
-            raise ConfigError(f"'{arg}' has no value; write key=value (keys: see --help)")
+            flag = arg.startswith("-")
+            raise ConfigError(f"'{arg}' has no value; write key=value" + (
+                f" ({arg.lstrip('-').replace('-', '_')}=...)" if flag else "") + " (keys: see --help)")
         if name not in names:
-            raise ConfigError(f"unknown key '{name}'; allowed: {', '.join(names)}")
+            close = difflib.get_close_matches(name, names, n=3)
+            hint = f"did you mean {', '.join(close)}? " if close else ""
+            raise ConfigError(f"unknown key '{name}'; {hint}every key and its meaning: --help")
 
 
 def parse(argv: list[str], *schemas, config: bool = True) -> tuple:
