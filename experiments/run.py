@@ -36,7 +36,7 @@ def main(argv: list[str]) -> int:
 
 
 def _main(argv: list[str]) -> int:
-    from offzero.cli import default_run_dir, parse, run_name, setup_devices
+    from offzero.cli import default_run_dir, make_library_envs, parse, run_name, setup_devices
     from offzero.config import ConfigError, config_to_dict
 
     cfg, keys, cluster = parse(argv, RunKeys, ClusterKeys)
@@ -53,13 +53,7 @@ def _main(argv: list[str]) -> int:
 
     check_not_in_use(out)  # a directory in use is refused before JAX loads (again under the lock)
     setup_devices(cfg.cpu_devices, [cfg.seeds], cluster)
-    if ":" in cfg.env:  # a library env is made once here: a bad id is answered before out= exists
-        from offzero.train import env_from_config
-
-        try:
-            env_from_config(cfg)
-        except ValueError as err:
-            raise ConfigError(str(err)) from None
+    make_library_envs([cfg])  # a bad library id is answered before out= exists
     from offzero.distributed import barrier, is_primary
     from offzero.experiment import eta_seconds, run_experiment
     from offzero.rundir import checkpoint_steps

@@ -69,8 +69,7 @@ def _cells(sweep: SweepKeys, rest: list[str]) -> list:
 
 
 def _main(argv: list[str]) -> int:
-    from offzero.cli import check_known, setup_devices, split
-    from offzero.config import ConfigError
+    from offzero.cli import check_known, make_library_envs, setup_devices, split
 
     check_known(argv, SweepKeys, ClusterKeys, Config)
     sweep, rest = split(argv, SweepKeys)
@@ -82,14 +81,7 @@ def _main(argv: list[str]) -> int:
     # one device count for the whole process: it must suit every cell's program
     setup_devices(cells[0][0].cpu_devices if cells else 0,
                   [cfg.seeds * len(variants) for cfg, variants in cells], cluster)
-    from offzero.train import env_from_config
-
-    for cfg, _ in cells:  # library envs are made once here: a bad id is answered before any cell
-        if ":" in cfg.env:
-            try:
-                env_from_config(cfg)
-            except ValueError as err:
-                raise ConfigError(str(err)) from None
+    make_library_envs([cfg for cfg, _ in cells])  # a bad library id is answered before any cell
     from offzero.distributed import barrier, is_primary
     from offzero.rundir import RunLock
 

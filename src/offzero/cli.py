@@ -202,17 +202,29 @@ def open_run(argv: list[str], schema, overrides: Callable[[object], dict] = lamb
     _, keys = parse(argv, schema, config=False)
     if getattr(keys, "out", "") and Path(keys.out).exists():
         raise ConfigError(f"out={keys.out} already exists; it is never overwritten")
-    from offzero.distributed import configure_cpu_devices
     from offzero.experiment import run_variants, saved_run_config  # loads JAX
 
     try:
         cfg = saved_run_config(run_dir, **overrides(keys))
         variants = run_variants(run_dir)
-        configure_cpu_devices(cfg.cpu_devices, [cfg.seeds * len(variants)], 1)
     except (ValueError, TypeError, OSError, KeyError) as err:
         raise ConfigError(str(err)) from None
-    enable_compile_cache(keys.compile_cache)
+    setup_devices(cfg.cpu_devices, [cfg.seeds * len(variants)],
+                  ClusterKeys(compile_cache=keys.compile_cache))
     return run_dir, keys, cfg, variants
+
+
+def make_library_envs(cfgs: list[Config]) -> None:
+    """Makes each library env (``pgx:``, ``gymnax:``, ``navix:``) of ``cfgs`` once, so that a
+    bad id is a :class:`ConfigError` before anything is written."""
+    from offzero.train import env_from_config
+
+    for cfg in cfgs:
+        if ":" in cfg.env:
+            try:
+                env_from_config(cfg)
+            except ValueError as err:
+                raise ConfigError(str(err)) from None
 
 
 def run_name(cfg: Config) -> str:
