@@ -1,14 +1,16 @@
 """Evaluate a run again from its newest checkpoint, with more test games or without test noise.
 
-    python experiments/evaluate.py RUN_DIR [eval_episodes=256] [eval_noise=false] [out=FILE]
+    python experiments/evaluate.py RUN_DIR [eval_episodes=256] [eval_noise=false]
+        [opponent=minimax] [eval_second=true] [out=FILE]
 
 RUN_DIR is a ``run.py`` run or a ``sweep.py`` cell. Every seed (and variant) is restored from the
 newest checkpoint and plays ``eval_episodes`` test games at temperature 0 with the run's own
 config; only the evaluation keys below may change. Prints, per variant, the mean over seeds of
 the test return (TicTacToe: also the win / draw / loss rates and the paper's muzero_reward and
-opponent_reward). ``out=FILE`` also writes every per-seed figure as JSON; an existing file is
-never overwritten. The test games use keys of their own (so they differ from the run's test
-games) unless ``same_keys=true``.
+opponent_reward; with ``eval_second=true`` the same per side, MuZero moving first and second;
+``opponent=`` plays them against another opponent, e.g. perfect play). ``out=FILE`` also
+writes every per-seed figure as JSON; an existing file is never overwritten. The test games use
+keys of their own (so they differ from the run's test games) unless ``same_keys=true``.
 """
 
 from __future__ import annotations
@@ -29,6 +31,11 @@ class EvalKeys:
                                     group="evaluate", ge=1, units="games")
     eval_noise: bool | None = key(None, "root Dirichlet noise in the test games (muzero-general "
                                   "adds it too); unset: the run's", group="evaluate")
+    opponent: str | None = key(None, "two-player test opponent (expert, random, minimax, "
+                               "ply1..ply4; the run's config says which an env allows); unset: "
+                               "the run's", group="evaluate")
+    eval_second: bool | None = key(None, "two-player envs: also eval_episodes games with MuZero "
+                                   "moving second; unset: the run's", group="evaluate")
     eval_seed: int = key(0, "which set of test-game keys (any integer)", group="evaluate")
     same_keys: bool = key(False, "use the keys of the run's own evaluation at that checkpoint "
                           "instead (with the run's eval_episodes and eval_noise this reproduces "
@@ -54,7 +61,8 @@ def _main(argv: list[str]) -> int:
     from offzero.cli import open_run
 
     run_dir, opts, cfg, variants = open_run(argv, EvalKeys, lambda o: {
-        k: getattr(o, k) for k in ("eval_episodes", "eval_noise") if getattr(o, k) is not None})
+        k: getattr(o, k) for k in ("eval_episodes", "eval_noise", "opponent", "eval_second")
+        if getattr(o, k) is not None})
     import jax
     import numpy as np
 
@@ -73,10 +81,13 @@ def _main(argv: list[str]) -> int:
 
     steps = np.asarray(state.train_step)
     report = {"run_dir": str(run_dir), "checkpoint": call, "eval_episodes": cfg.eval_episodes,
-              "eval_noise": cfg.eval_noise, "eval_seed": opts.eval_seed,
+              "eval_noise": cfg.eval_noise, "opponent": cfg.opponent,
+              "eval_second": cfg.eval_second, "eval_seed": opts.eval_seed,
               "same_keys": opts.same_keys, "variants": {}}
     print(f"{run_dir}: checkpoint {call}, train steps {int(steps.min())}-{int(steps.max())}, "
-          f"{cfg.eval_episodes} test games per seed, eval_noise={cfg.eval_noise}")
+          f"{cfg.eval_episodes} test games per seed, eval_noise={cfg.eval_noise}"
+          + (f", opponent={cfg.opponent}" if cfg.opponent else "")
+          + (" (and as many moving second)" if cfg.eval_second else ""))
     for variant in variants:
         idx = [i for i, r in enumerate(runs) if r.variant == variant]
         row = {name: {"per_seed": [float(x) for x in values[idx]],

@@ -191,6 +191,18 @@ def test_a_range_of_each_script_key_is_checked(workdir, capsys, monkeypatch):
     assert "games=0 is out of range; allowed: >= 1" in err[1]
 
 
+def test_evaluate_refuses_an_opponent_the_env_lacks(workdir, capsys, monkeypatch):
+    run = _fake_run(workdir / "RUN")
+    cart = _fake_run(workdir / "CART", env="cartpole")
+    monkeypatch.chdir(workdir)
+    assert EVALUATE.main([str(run), "opponent=bogus"]) == 2
+    assert EVALUATE.main([str(cart), "eval_second=true"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 2 and "opponent='bogus' is unknown; allowed: expert" in err[0], err
+    assert "eval_second=true needs a two-player env" in err[1], err
+    assert sorted(p.name for p in run.iterdir()) == ["checkpoints", "config.json"]
+
+
 def test_run_names_and_cell_dirs():
     assert cli.run_name(resolve(Config(env="cartpole", variant="decay"))) == "cartpole-0-decay"
     assert env_slug("pgx:connect_four") == "pgx-connect_four"
