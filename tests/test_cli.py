@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from offzero import cli
-from offzero.config import GROUPS, Config, ConfigError, env_slug, resolve
+from offzero.config import GROUPS, Config, ConfigError, config_to_dict, env_slug, resolve
 
 ROOT = Path(__file__).parents[1]
 
@@ -219,3 +219,46 @@ def test_compile_cache_location(monkeypatch, tmp_path):
     monkeypatch.setenv("OFFZERO_COMPILE_CACHE", "off")
     assert cli.compile_cache_dir("") is None
     assert cli.compile_cache_dir(str(tmp_path / "c")) == tmp_path / "c"  # the key wins
+
+
+def test_tictactoe_preset_is_muzero_generals_setup_and_fc_is_one_key_away():
+    """The TicTacToe preset is the setup that reaches the paper's MuZero level (docs/results.md,
+    "TicTacToe: the network study"); ``network=fc`` gives back the fully connected 8-unit net
+    with mctx's search that Table 1's first TicTacToe cell ran (its golden metrics still match,
+    tests/test_golden.py)."""
+    ttt = resolve(Config(env="tictactoe"))
+    assert (ttt.network, ttt.resnet_batch_norm, ttt.qtransform, ttt.root_selection,
+            ttt.resnet_action_plane, ttt.resnet_head_layers) == (
+        "resnet", True, "tree_minmax", "muzero_general", "scalar", [8])
+    fc = resolve(Config(env="tictactoe", network="fc"))
+    assert (fc.network, fc.resnet_batch_norm, fc.qtransform, fc.root_selection) == (
+        "fc", False, "parent_siblings", "mctx")
+    assert (fc.encoding_size, fc.representation_layers, fc.dynamics_layers, fc.reward_layers,
+            fc.value_layers, fc.policy_layers) == (8, [], [16], [16], [], [])
+    # everything else is the same preset
+    same = {k for k in config_to_dict(fc) if getattr(fc, k) == getattr(ttt, k)}
+    assert set(config_to_dict(fc)) - same == {"network", "resnet_batch_norm", "qtransform",
+                                              "root_selection"}
+    # an explicit key wins; the search keys follow search=muzero only; the other games keep fc
+    assert resolve(Config(env="tictactoe", qtransform="parent_siblings")).qtransform == \
+        "parent_siblings"
+    gumbel = resolve(Config(env="tictactoe", search="gumbel"))
+    assert (gumbel.network, gumbel.qtransform, gumbel.root_selection) == (
+        "resnet", "parent_siblings", "mctx")
+    pgx = importlib.util.find_spec("pgx") is not None
+    for env in ("minigrid", "cartpole") + (("pgx:tic_tac_toe",) if pgx else ()):
+        c = resolve(Config(env=env))
+        assert (c.network, c.resnet_batch_norm, c.qtransform, c.root_selection) == (
+            "fc", False, "parent_siblings", "mctx"), env
+    with pytest.raises(ConfigError, match="resnet_batch_norm=True applies only to network=resnet"):
+        resolve(Config(env="tictactoe", network="fc", resnet_batch_norm=True))
+    # the trainer of the preset builds the residual net with its BatchNorm statistics
+    import jax
+    import jax.numpy as jnp
+
+    from offzero.train import make_network
+
+    net = make_network(ttt, 9, (3, 3, 3))
+    params = jax.eval_shape(net.init, jax.random.PRNGKey(0), jnp.zeros((1, 3, 3, 3)),
+                            jnp.zeros((1,), jnp.int32))
+    assert "batch_stats" in params and "represent_conv" in params["params"]

@@ -6,7 +6,8 @@ code before the core was split into self-play, learner, test games and schedules
     python experiments/run.py env=<game> [n=4] variant=<variant> steps=120 eval_every=40 \\
         eval_episodes=4 seeds=2 out=<dir>
 
-Each test makes the same run now, as that command (run.py splits the CPU into one device per
+(TicTacToe with ``network=fc``: the preset's network when the files were made.) Each test makes
+the same run now, as that command (run.py splits the CPU into one device per
 seed, which sets the order of XLA's reductions), and compares every column but ``wall_s``,
 exactly. The MiniGrid m0offv run (the greedy-path targets, the extension search and the cloned
 env all on) is in the default suite; one TicTacToe and one Cartpole run are slow-marked.
@@ -23,7 +24,8 @@ import pytest
 RUN = Path(__file__).parents[1] / "experiments" / "run.py"
 
 GOLDEN = Path(__file__).parent / "data" / "golden"
-ARGS = dict(minigrid=["env=minigrid", "n=4"], tictactoe=["env=tictactoe"], cartpole=["env=cartpole"])
+ARGS = dict(minigrid=["env=minigrid", "n=4"], tictactoe=["env=tictactoe", "network=fc"],
+            cartpole=["env=cartpole"])
 SHORT = ["steps=120", "eval_every=40", "eval_episodes=4", "seeds=2"]
 
 

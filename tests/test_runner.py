@@ -57,7 +57,7 @@ def test_initial_state_compiled_cheaply_is_bit_identical():
 @pytest.mark.slow
 def test_evaluate_reproduces_the_runs_last_evaluation_and_never_overwrites(tmp_path):
     evaluate = [sys.executable, str(Path(__file__).parents[1] / "experiments" / "evaluate.py")]
-    cfg = resolve(Config(**dict(SMALL, env="tictactoe", n=None, steps=40)))
+    cfg = resolve(Config(**dict(SMALL, env="tictactoe", n=None, steps=40, network="fc")))
     run = tmp_path / "run"
     run.mkdir()
     run_experiment(cfg, run)
@@ -209,10 +209,13 @@ def test_saved_config_fills_keys_added_since_as_older_runs_ran(tmp_path):
     compares every key of the saved config with today's)."""
     from offzero.config import config_to_dict
 
-    today = config_to_dict(resolve(Config(env="tictactoe")))
+    # they ran the fully connected net with mctx's search (the TicTacToe preset before it became
+    # muzero-general's residual setup)
+    today = config_to_dict(resolve(Config(env="tictactoe", network="fc")))
+    assert today["qtransform"] == "parent_siblings" and today["root_selection"] == "mctx"
     added = ("cpu_devices", "network", "resnet_blocks", "resnet_channels",
              "resnet_reduced_channels", "resnet_head_layers", "resnet_batch_norm",
-             "resnet_action_plane", "actor_lag")
+             "resnet_action_plane", "actor_lag", "qtransform", "root_selection")
     old = {k: v for k, v in today.items() if k not in added}
     (tmp_path / "config.json").write_text(json.dumps(old))
     saved = saved_config(tmp_path)

@@ -10,7 +10,7 @@ from offzero.config import Config, resolve
 from offzero.testgames import outcomes, side_outcomes
 from offzero.train import make_train
 
-SMALL = dict(steps=10, eval_every=10, eval_episodes=6, num_simulations=4, batch_size=8,
+SMALL = dict(network="fc", steps=10, eval_every=10, eval_episodes=6, num_simulations=4, batch_size=8,
              buffer_size=20)
 
 

@@ -55,6 +55,9 @@ class Keys:
                                 units="seeds")
     run_steps: int | None = key(None, "train steps of the whole run (unset: 200; quick 100)",
                                 group="run", ge=1, units="train steps")
+    run_network: str = key("", "network= of every run (unset: each game's preset; fc: the "
+                           "TicTacToe figures of docs/performance.md, measured when fc was its "
+                           "preset)", group="run", choices=("", "fc", "resnet"))
     run_reps: int | None = key(None, "fresh-process repetitions per game and kind, median "
                                "(unset: 3; quick 1)", group="run", ge=1)
 
@@ -102,10 +105,11 @@ def _median_of(target: dict, prefix: str, runs: list[dict], fields: tuple[str, .
 
 
 def bench_game(game: str, variant: str, seeds: int, steps: int, reps: int,
-               quick: bool) -> dict[str, Any]:
+               quick: bool, network: str = "") -> dict[str, Any]:
     """One game and variant: the cold starts, the whole short runs and the warm starts (quick:
     one whole short run in a fresh, empty cache is the cold start and the fill)."""
-    extra = [f"variant={variant}"] + (["n=6"] if game == "minigrid" else [])
+    extra = ([f"variant={variant}"] + (["n=6"] if game == "minigrid" else [])
+             + ([f"network={network}"] if network else []))
     start_steps = steps if quick else None  # quick: the start-up of the short command itself
     with tempfile.TemporaryDirectory() as cache:
         if quick:
@@ -142,7 +146,7 @@ def main(keys: Keys, common: CommonKeys) -> int:
     print(head + "\n" + "-" * len(head), flush=True)
     for game in games:
         for variant in str_list(keys.run_variants):
-            r = bench_game(game, variant, seeds, steps, reps, quick)
+            r = bench_game(game, variant, seeds, steps, reps, quick, keys.run_network)
             rows.append(r)
             print(f"{game + ' ' + variant:<16} {seeds:>5} {steps:>6} {r['compiled_s']:>10.1f} "
                   f"{r['first_train_step_s']:>10.1f} {r['warm_first_train_step_s']:>10.1f} "

@@ -60,6 +60,9 @@ class Keys:
                                        group="train", ge=1, units="train steps")
     train_calls: int | None = key(None, "timed calls, median (unset: 5; quick 2)", group="train",
                                   ge=1)
+    train_network: str = key("", "network= of every game (unset: each game's preset; fc: the "
+                             "TicTacToe figures of docs/performance.md, measured when fc was "
+                             "its preset)", group="train", choices=("", "fc", "resnet"))
     train_cpu_devices: int = key(1, "split the CPU into N single-threaded devices (run.py's "
                                  "cpu_devices; results go under the key train_cpu_devices_N)",
                                  group="train", ge=1, units="devices")
@@ -78,11 +81,13 @@ def check(keys: Keys) -> None:
 
 
 def bench_train(game: str, variant: str, seeds: int, eval_every: int, calls: int,
-                max_warmup_calls: int = 50, num_envs: int | None = None) -> dict[str, Any]:
+                max_warmup_calls: int = 50, num_envs: int | None = None,
+                network: str | None = None) -> dict[str, Any]:
     """Compile time and steady-state speed of ``jit(vmap(trainer.run))`` for one setting.
 
     ``num_envs`` (default: the preset's) sets the parallel self-play games per seed; the train
-    steps per move follow it (``train_ratio * num_envs``), so the ratio stays the paper's."""
+    steps per move follow it (``train_ratio * num_envs``), so the ratio stays the paper's.
+    ``network`` (default: the preset's) is the config's ``network``."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -92,7 +97,7 @@ def bench_train(game: str, variant: str, seeds: int, eval_every: int, calls: int
     from offzero.train import make_train
 
     cfg = resolve(Config(env=game, variant=variant, seeds=seeds, steps=10**6,
-                         eval_every=eval_every, num_envs=num_envs,
+                         eval_every=eval_every, num_envs=num_envs, network=network,
                          **({"n": 6} if game == "minigrid" else {})))
     trainer = make_train(cfg)
     sharding = run_sharding(cfg, seeds)  # None unless train_cpu_devices split the CPU (and S divides)
@@ -122,6 +127,7 @@ def bench_train(game: str, variant: str, seeds: int, eval_every: int, calls: int
         "seeds": seeds, "eval_every": eval_every, "moves_per_call": trainer.moves_per_call,
         "train_steps_per_call": trainer.moves_per_call * upm, "num_envs": cfg.num_envs,
         "num_simulations": cfg.num_simulations, "batch_size": cfg.batch_size,
+        "network": cfg.network,
         "devices": 1 if sharding is None else len(sharding.mesh.devices),
         "warmup_calls": warmup, "calls": calls, "compile_s": compile_s,
         "median_call_s": statistics.median(times),
@@ -186,7 +192,7 @@ def main(keys: Keys, common: CommonKeys) -> int:
             for seeds in seeds_list:
                 for num_envs in envs_list:
                     rows.append(bench_train(game, variant, seeds, eval_every, calls,
-                                            num_envs=num_envs))
+                                            num_envs=num_envs, network=keys.train_network or None))
                     print(_train_table(rows[-1:]).splitlines()[-1], flush=True)
             summary[f"{rows[-1]['game']} {variant}"] = _cost_summary(rows, game, variant)
         rss[game] = peak_rss_mb()

@@ -121,12 +121,16 @@ class Config:
     dirichlet_fraction: float = key(0.25, "root noise mixing fraction", group="search", ge=0, le=1)
     pb_c_init: float = key(1.25, "pUCT c1 (search=muzero)", group="search")
     pb_c_base: float = key(19652.0, "pUCT c2 (search=muzero)", group="search")
-    root_selection: str = key("mctx", "first visits at the root: mctx's, or muzero_general's "
-                              "(a random first root visit, as its select_child)", group="search",
-                              choices=("mctx", "muzero_general"))
-    qtransform: str = key("parent_siblings", "Q normalisation: mctx's parent-and-siblings, "
-                          "muzero-general's tree-wide min-max (tree_minmax), or that with the "
-                          "root's value (tree_minmax_root)", group="search", choices=QTRANSFORMS)
+    root_selection: str | None = key(None, "first visits at the root: mctx's, or "
+                                     "muzero_general's (a random first root visit, as its "
+                                     "select_child); unset: muzero_general for TicTacToe's "
+                                     "resnet, else mctx", group="search",
+                                     choices=("mctx", "muzero_general"))
+    qtransform: str | None = key(None, "Q normalisation: mctx's parent-and-siblings, "
+                                 "muzero-general's tree-wide min-max (tree_minmax), or that with "
+                                 "the root's value (tree_minmax_root); unset: tree_minmax for "
+                                 "TicTacToe's resnet, else parent_siblings", group="search",
+                                 choices=QTRANSFORMS)
     gumbel_scale: float = key(1.0, "search=gumbel: scale of the root Gumbel noise in self-play",
                               group="search", ge=0)
     gumbel_considered_actions: int = key(16, "search=gumbel: actions sequential halving starts "
@@ -142,9 +146,10 @@ class Config:
                          "actors; 0 = the current ones (experiments/results/staleness/)",
                          group="search", ge=0, units="train updates")
     # Network.
-    network: str = key("fc", "fc (muzero-general's fully connected model) or resnet (its "
-                       "residual one; the paper's games only)", group="network",
-                       choices=("fc", "resnet"))
+    network: str | None = key(None, "fc (muzero-general's fully connected model) or resnet (its "
+                              "residual one; the paper's games only); unset: resnet for "
+                              "TicTacToe (its MuZero at the paper's level), else fc",
+                              group="network", choices=("fc", "resnet"))
     encoding_size: int | None = key(None, "hidden-state size (network=fc)", group="network", ge=1,
                                     units="units")
     support_size: int | None = key(None, "value and reward are categorical over -S..S",
@@ -169,8 +174,9 @@ class Config:
     resnet_head_layers: list[int] = key(None, "network=resnet: the heads' hidden layers",
                                         group="network", units="units per layer",
                                         factory=lambda: [8])
-    resnet_batch_norm: bool = key(False, "network=resnet: muzero-general's BatchNorm after each "
-                                  "3x3 convolution", group="network")
+    resnet_batch_norm: bool | None = key(None, "network=resnet: muzero-general's BatchNorm after "
+                                         "each 3x3 convolution; unset: on for TicTacToe, else "
+                                         "off", group="network")
     resnet_action_plane: str = key("scalar", "network=resnet: how g sees the action: a plane of "
                                    "action / A (scalar, muzero-general) or 1 on the action's cell "
                                    "(onehot, as the MuZero paper; env=tictactoe)", group="network",
@@ -236,7 +242,7 @@ PRESETS: dict[str, dict] = {
         buffer_size=500, num_unroll_steps=10, td_steps=50, eval_episodes=4, opponent="expert",
     ),
     "tictactoe": dict(
-        steps=25000, num_envs=4, train_ratio=1.0, num_simulations=25, discount=1.0,
+        network="resnet", steps=25000, num_envs=4, train_ratio=1.0, num_simulations=25, discount=1.0,
         dirichlet_alpha=0.1, temperatures=[1.0], temperature_fractions=[],
         encoding_size=8, support_size=1, representation_layers=[], dynamics_layers=[16],
         reward_layers=[16], value_layers=[], policy_layers=[], batch_size=64,
@@ -256,7 +262,7 @@ PRESETS: dict[str, dict] = {
 # game takes that game's preset; pgx's rewards are +-1 where offzero's TicTacToe gives 20. The
 # test opponent of the two-player games is ply2 (win when it can, else block, else random: what
 # muzero-general's TicTacToe and Connect4 experts do).
-PRESETS["pgx:tic_tac_toe"] = dict(PRESETS["tictactoe"], opponent="ply2")
+PRESETS["pgx:tic_tac_toe"] = dict(PRESETS["tictactoe"], network="fc", opponent="ply2")
 PRESETS["gymnax:CartPole-v1"] = dict(PRESETS["cartpole"])
 del PRESETS["gymnax:CartPole-v1"]["opponent"]
 # Connect Four: muzero-general's games/connect4.py for the game and the network (max_moves 42,
@@ -278,6 +284,19 @@ PRESETS["pgx:connect_four"] = dict(
 # of replay (navix's episodes run to 100 steps, 16x the paper's 6x6 grid's 12).
 PRESETS["navix"] = dict(PRESETS["minigrid"], steps=15000, buffer_size=500)
 del PRESETS["navix"]["n"], PRESETS["navix"]["opponent"]
+# TicTacToe's MuZero at the paper's level (loses ~31% against the expert) is muzero-general's own
+# TicTacToe setup: its residual network with BatchNorm, its tree-wide min-max Q and its random
+# first root visit (docs/results.md, "TicTacToe: the network study": 0.325 +- 0.033 over 20
+# seeds, where the fully connected 8-unit net loses 0.57). These keys follow the network:
+# network=fc gives the fully connected net of the paper's Table 1 cell with mctx's search, as
+# before the preset changed.
+NETWORK_PRESETS: dict[tuple[str, str], dict] = {
+    ("tictactoe", "resnet"): dict(resnet_batch_norm=True, qtransform="tree_minmax",
+                                  root_selection="muzero_general"),
+}
+# The value of a key left unset whose game has no preset for it.
+FALLBACKS = dict(network="fc", resnet_batch_norm=False, qtransform="parent_siblings",
+                 root_selection="mctx")
 PRESETS["pgx"] = PRESETS["pgx:connect_four"]  # a pgx game without a preset of its own
 PRESETS["gymnax"] = PRESETS["gymnax:CartPole-v1"]  # a gymnax env without one
 
@@ -347,6 +366,14 @@ def resolve(cfg: Config) -> Config:
     values = dataclasses.asdict(cfg)
     for key, value in preset_of(cfg.env).items():
         if values.get(key) is None:
+            values[key] = value
+    values["network"] = values["network"] or FALLBACKS["network"]
+    for key, value in NETWORK_PRESETS.get((cfg.env, values["network"]), {}).items():
+        applies = key in RESNET_KEYS or values["search"] == "muzero"
+        if values.get(key) is None and applies:
+            values[key] = value
+    for key, value in FALLBACKS.items():
+        if values[key] is None:
             values[key] = value
     if cfg.env == "minigrid" and values["steps"] is None:
         values["steps"] = 15000 if values["n"] <= 4 else 20000
@@ -429,13 +456,17 @@ def _validate(c: Config) -> None:
            f"train_ratio*num_envs={upm:g} must be a whole number >= 1 (train steps per move)")
 
 
+def generic_default(name: str):
+    """What key ``name`` is when neither the user nor a preset sets it."""
+    return FALLBACKS.get(name, getattr(Config(), name))
+
+
 def _check_applies(c: Config, keys: tuple[str, ...], applies: bool, where: str) -> None:
     """Keys that only one setting reads keep their defaults under the others."""
     if applies:
         return
-    defaults = Config()
     for name in keys:
-        _check(getattr(c, name) == getattr(defaults, name),
+        _check(getattr(c, name) == generic_default(name),
                f"{name}={getattr(c, name)} applies only to {where}")
 
 

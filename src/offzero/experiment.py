@@ -29,7 +29,15 @@ import numpy as np
 
 from offzero import tblog
 from offzero.checkpoint import CheckpointError, Checkpoints
-from offzero.config import Config, base_weights, config_to_dict, resolve, updates_per_move, user_keys
+from offzero.config import (
+    FALLBACKS,
+    Config,
+    base_weights,
+    config_to_dict,
+    resolve,
+    updates_per_move,
+    user_keys,
+)
 from offzero.distributed import is_primary, multi_process, put_global, to_host
 from offzero.rundir import (
     FINISHED,
@@ -95,7 +103,10 @@ def saved_config(out_dir: Path) -> dict:
     saved = json.loads((out_dir / "config.json").read_text())
     saved.setdefault("cpu_devices", 1)  # runs from before the key existed used XLA's one device
     # Every other key added since defaults to the behaviour those runs had (network=fc,
-    # search=muzero, ...); keys whose default is the game's preset were all there from the start.
+    # search=muzero, ...): keys whose preset came later (FALLBACKS) to what they were before it;
+    # the other keys whose default is the game's preset were all there from the start.
+    for name, value in FALLBACKS.items():
+        saved.setdefault(name, value)
     defaults = Config()
     for f in dataclasses.fields(Config):
         value = getattr(defaults, f.name)
