@@ -3,17 +3,34 @@ import jax
 # Catch silent broadcasting bugs, as mctx's tests do.
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
-# Whole-loop programs take tens of seconds to compile on CPU; tests that build the same program
-# more than once (resume, determinism) reuse it through JAX's persistent compilation cache.
-# One cache for the whole test session: every pytest-xdist worker and every script a test starts
-# as a subprocess inherit OFFZERO_COMPILE_CACHE from the first process that loads this file, and
-# the scripts' compile_cache key reads it (offzero.cli.compile_cache_dir).
+# Whole-loop programs take tens of seconds to compile on CPU, and compiling is most of the
+# suite's time. So the suite keeps one persistent compilation cache (what run.py does for users,
+# offzero.cli.enable_compile_cache), in its own directory so test programs stay out of the
+# users': $OFFZERO_TEST_COMPILE_CACHE, default ~/.cache/offzero/jax-tests. A repeated run loads
+# the programs it compiled before; an entry's key is the program and the JAX/XLA versions and
+# flags, so changed code compiles afresh. OFFZERO_TEST_COMPILE_CACHE=off gives a cold run: a
+# fresh directory, removed at the end. Every pytest-xdist worker and every script a test starts
+# as a subprocess inherit the directory through OFFZERO_COMPILE_CACHE from the first process
+# that loads this file, and the scripts' compile_cache key reads it
+# (offzero.cli.compile_cache_dir).
+import atexit  # noqa: E402
 import os  # noqa: E402
+import shutil  # noqa: E402
 import tempfile  # noqa: E402
+from pathlib import Path  # noqa: E402
 
-_CACHE = os.environ.setdefault("OFFZERO_COMPILE_CACHE", tempfile.mkdtemp(prefix="offzero-jax-cache-"))
+if "OFFZERO_COMPILE_CACHE" not in os.environ:  # the first process of the session
+    _wanted = os.environ.get("OFFZERO_TEST_COMPILE_CACHE",
+                             str(Path("~/.cache/offzero/jax-tests").expanduser()))
+    if _wanted == "off":
+        _wanted = tempfile.mkdtemp(prefix="offzero-jax-cache-")
+        atexit.register(shutil.rmtree, _wanted, ignore_errors=True)
+    os.environ["OFFZERO_COMPILE_CACHE"] = _wanted
+_CACHE = os.environ["OFFZERO_COMPILE_CACHE"]
+Path(_CACHE).mkdir(parents=True, exist_ok=True)
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+jax.config.update("jax_compilation_cache_max_size", 2**30)  # least recently used go past 1 GiB
 
 
 import errno  # noqa: E402
