@@ -8,7 +8,8 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 # offzero.cli.enable_compile_cache), in its own directory so test programs stay out of the
 # users': $OFFZERO_TEST_COMPILE_CACHE, default ~/.cache/offzero/jax-tests. A repeated run loads
 # the programs it compiled before; an entry's key is the program and the JAX/XLA versions and
-# flags, so changed code compiles afresh. OFFZERO_TEST_COMPILE_CACHE=off gives a cold run: a
+# flags, so changed code compiles afresh (a whole suite's entries take about 25 MB; nothing is
+# evicted, so remove the directory to reclaim it). OFFZERO_TEST_COMPILE_CACHE=off gives a cold run: a
 # fresh directory, removed at the end. Every pytest-xdist worker and every script a test starts
 # as a subprocess inherit the directory through OFFZERO_COMPILE_CACHE from the first process
 # that loads this file, and the scripts' compile_cache key reads it
@@ -30,7 +31,6 @@ _CACHE = os.environ["OFFZERO_COMPILE_CACHE"]
 Path(_CACHE).mkdir(parents=True, exist_ok=True)
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
-jax.config.update("jax_compilation_cache_max_size", 2**30)  # least recently used go past 1 GiB
 
 
 import errno  # noqa: E402

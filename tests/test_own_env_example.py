@@ -1,6 +1,7 @@
 """experiments/examples/own_env.py: a user's pure-JAX env passes check_env and trains through
 ``make_train(cfg, env=...)`` (a short run)."""
 
+import os
 import re
 import subprocess
 import sys
@@ -11,8 +12,11 @@ EXAMPLE = ROOT / "experiments" / "examples" / "own_env.py"
 
 
 def test_the_own_env_example_checks_and_trains(tmp_path):
+    # the example is plain JAX; JAX's own variables give it the suite's compile cache
+    cache = dict(os.environ, JAX_COMPILATION_CACHE_DIR=os.environ["OFFZERO_COMPILE_CACHE"],
+                 JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.1")
     proc = subprocess.run([sys.executable, str(EXAMPLE), "--steps", "200", "--seeds", "1"],
-                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
+                          capture_output=True, text=True, timeout=600, cwd=tmp_path, env=cache)
     assert proc.returncode == 0, proc.stderr[-2000:]
     lines = proc.stdout.splitlines()
     assert lines[0] == "check_env(Corridor): ok"
