@@ -174,6 +174,18 @@ def solved_episodes(seed_rows: dict) -> dict | None:
     return out
 
 
+def side_rates(seed_rows: dict) -> dict[str, tuple[float, float, float]]:
+    """The final win / draw / loss rates, mean over seeds, with MuZero moving ``first`` and
+    ``second`` (a run with ``eval_second=true``; empty without it)."""
+    out = {}
+    for side in ("first", "second"):
+        names = [f"{k}_{side}" for k in ("win", "draw", "loss")]
+        if all(n in rows[-1] for rows in seed_rows.values() for n in names):
+            out[side] = tuple(float(np.mean([rows[-1][n] for rows in seed_rows.values()]))
+                              for n in names)
+    return out
+
+
 def summarise(groups: dict, paper_columns: bool = True) -> list[dict]:
     table = []
     for (game, variant, setting), seed_rows in sorted(groups.items()):
@@ -187,6 +199,7 @@ def summarise(groups: dict, paper_columns: bool = True) -> list[dict]:
         row["diff"] = None if paper is None else row["mean"] - paper[0]
         if game == "tictactoe":
             row["opponent"] = float(np.mean([r[-1]["opponent_reward"] for r in seed_rows.values()]))
+            row["sides"] = side_rates(seed_rows)
         steps, mean, _, _ = curves(seed_rows)
         row["area"] = float(mean.mean())  # mean test return over the run: speed and level
         if game == "cartpole":
@@ -209,7 +222,9 @@ def markdown(table: list[dict]) -> str:
         diff = "—" if r["diff"] is None else f"{r['diff']:+.2f}"
         extra = ""
         if "opponent" in r:
-            extra = f"opponent reward {r['opponent']:.2f}"
+            extra = f"opponent reward {r['opponent']:.2f}" + "".join(
+                f"; W/D/L moving {side} " + " / ".join(f"{x:.2f}" for x in rates)
+                for side, rates in r.get("sides", {}).items())
         if "solved" in r:
             extra = f"steps until solved (195): {r['solved']}"
             if r.get("paper_solved") is not None:

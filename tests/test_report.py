@@ -13,17 +13,24 @@ report = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(report)
 
 
-def _write_run(d: Path, env: str, variant: str, curves_by_seed: dict, n=None, **config):
+SIDES = [f"{k}_{side}" for side in ("first", "second") for k in ("win", "draw", "loss")]
+
+
+def _write_run(d: Path, env: str, variant: str, curves_by_seed: dict, n=None, sides=None,
+               **config):
+    """A run directory; ``sides``: seed -> the six final ``win_first .. loss_second`` rates."""
     d.mkdir(parents=True)
     (d / "config.json").write_text(json.dumps(dict(env=env, n=n, variant=variant, **config)))
     with open(d / "metrics.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=["variant", "seed", "eval_index", "train_step",
-                                           "eval_return", "opponent_reward"])
+                                           "eval_return", "opponent_reward"]
+                           + (SIDES if sides else []))
         w.writeheader()
         for seed, returns in curves_by_seed.items():
             for i, r in enumerate(returns):
                 w.writerow(dict(variant=variant, seed=seed, eval_index=i, train_step=100 * (i + 1),
-                                eval_return=r, opponent_reward=0.0))
+                                eval_return=r, opponent_reward=0.0,
+                                **(dict(zip(SIDES, sides[seed], strict=True)) if sides else {})))
 
 
 def test_iqm_and_bootstrap_known_answers():
@@ -162,3 +169,17 @@ def test_smoothing_and_mean_ci_known_answers():
     vals = np.random.default_rng(0).normal(size=(8, 2))
     lo, hi = report.mean_ci(vals)
     assert (lo < vals.mean(0)).all() and (vals.mean(0) < hi).all()
+
+
+def test_tictactoe_wins_draws_and_losses_per_side(tmp_path):
+    """With eval_second the TicTacToe row gives the final W/D/L, mean over seeds, per side."""
+    sides = {0: [0.5, 0.25, 0.25, 0.0, 0.5, 0.5], 1: [1.0, 0.0, 0.0, 0.5, 0.0, 0.5]}
+    _write_run(tmp_path / "a", "tictactoe", "muzero", {0: [0, 10], 1: [0, 20]}, sides=sides)
+    _write_run(tmp_path / "b", "tictactoe", "decay", {0: [0, 10], 1: [0, 20]})
+    out = tmp_path / "out"
+    assert report.main([str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(out)]) == 0
+    text = (out / "report.md").read_text()
+    muzero = next(line for line in text.splitlines() if "| muzero |" in line)
+    assert "W/D/L moving first 0.75 / 0.12 / 0.12; W/D/L moving second 0.25 / 0.25 / 0.50" in muzero
+    decay = next(line for line in text.splitlines() if "| decay |" in line)
+    assert "W/D/L" not in decay and "opponent reward 0.00" in decay
