@@ -9,10 +9,10 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 # users': $OFFZERO_TEST_COMPILE_CACHE, default ~/.cache/offzero/jax-tests. A repeated run loads
 # the programs it compiled before; an entry's key is the program and the JAX/XLA versions and
 # flags, so changed code compiles afresh (a whole suite's entries take about 25 MB; nothing is
-# evicted, so remove the directory to reclaim it). OFFZERO_TEST_COMPILE_CACHE=off gives a cold run: a
-# fresh directory, removed at the end. Every pytest-xdist worker and every script a test starts
-# as a subprocess inherit the directory through OFFZERO_COMPILE_CACHE from the first process
-# that loads this file, and the scripts' compile_cache key reads it
+# evicted, so remove the directory to reclaim it). OFFZERO_TEST_COMPILE_CACHE=off gives a cold
+# run: a fresh directory, removed at the end. Every pytest-xdist worker and every script a test
+# starts as a subprocess inherit the directory through OFFZERO_COMPILE_CACHE from the first
+# process that loads this file, and the scripts' compile_cache key reads it
 # (offzero.cli.compile_cache_dir).
 import atexit  # noqa: E402
 import os  # noqa: E402

@@ -288,8 +288,9 @@ del PRESETS["navix"]["n"], PRESETS["navix"]["opponent"]
 # TicTacToe setup: its residual network with BatchNorm, its tree-wide min-max Q and its random
 # first root visit (docs/results.md, "TicTacToe: the network study": 0.325 +- 0.033 over 20
 # seeds, where the fully connected 8-unit net loses 0.57). These keys follow the network:
-# network=fc gives the fully connected net of the paper's Table 1 cell with mctx's search, as
-# before the preset changed.
+# network=fc gives the fully connected 8-unit net with mctx's search, the setup of Table 1's
+# first TicTacToe cell (experiments/results/table1/tictactoe/). The search keys are set only
+# for search=muzero, the one that reads them (_check_applies).
 NETWORK_PRESETS: dict[tuple[str, str], dict] = {
     ("tictactoe", "resnet"): dict(resnet_batch_norm=True, qtransform="tree_minmax",
                                   root_selection="muzero_general"),
@@ -369,7 +370,7 @@ def resolve(cfg: Config) -> Config:
             values[key] = value
     values["network"] = values["network"] or FALLBACKS["network"]
     for key, value in NETWORK_PRESETS.get((cfg.env, values["network"]), {}).items():
-        applies = key in RESNET_KEYS or values["search"] == "muzero"
+        applies = key not in MUZERO_SEARCH_KEYS or values["search"] == "muzero"
         if values.get(key) is None and applies:
             values[key] = value
     for key, value in FALLBACKS.items():
