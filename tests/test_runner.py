@@ -108,9 +108,14 @@ def test_killed_run_resumes_to_the_same_numbers(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_experiment(cfg, killed, progress=kill_after_first_call)
     assert len(_rows(killed / "metrics.csv")) == 1  # one chunk done, then killed
-    summary = run_experiment(cfg, killed, resume=True)
+    # A resume may save more or less often (checkpoint_every is not compared); same numbers.
+    saves = resolve(Config(**{**SMALL, "checkpoint_every": 40}))
+    summary = run_experiment(saves, killed, resume=True)
     assert _rows(killed / "metrics.csv") == _rows(full / "metrics.csv")
     assert summary["train_steps"] == [60]
+    assert json.loads((killed / "config.json").read_text())["checkpoint_every"] == 20
+    with pytest.raises(Exception, match="num_envs=4 differs"):
+        run_experiment(resolve(Config(**{**SMALL, "num_envs": 4})), killed, resume=True)
 
 
 def test_corrupt_checkpoint_is_a_clear_error_and_files_stay(tmp_path):

@@ -501,12 +501,18 @@ def _check_same_config(cfg: Config, out_dir: Path) -> None:
                        f"{k}={saved!r} ({path})")
 
 
+# Keys a resumed run may give another value: they change when the run saves, not what it
+# computes (config.json keeps the value the run started with).
+RESUME_FREE_KEYS = {"checkpoint_every"}
+
+
 def _config_difference(cfg: Config, out_dir: Path) -> tuple[str, object, object] | None:
     """The first key (with today's and the run's value) where ``cfg`` differs from the config
-    ``out_dir`` was made with, or None."""
+    ``out_dir`` was made with, or None; ``RESUME_FREE_KEYS`` are not compared."""
     saved = saved_config(out_dir)
     now = config_to_dict(cfg)
-    diff = [k for k in sorted(set(saved) | set(now)) if saved.get(k) != now.get(k)]
+    diff = [k for k in sorted(set(saved) | set(now))
+            if k not in RESUME_FREE_KEYS and saved.get(k) != now.get(k)]
     return (diff[0], now.get(diff[0]), saved.get(diff[0])) if diff else None
 
 
