@@ -6,8 +6,9 @@
 # (docs/results.md, "TicTacToe: the network study"): its residual network with BatchNorm,
 # tree-wide min-max Q and its first root visits. Then each final checkpoint is scored again
 # against the expert and against perfect play (minimax), 256 games per seed and side.
-# Resumable: run it again to continue.
-#   bash experiments/results/table1/tictactoe-resnet/run.sh [RUNS_DIR]
+# Resumable: run it again to continue. Keys after RUNS_DIR go to both sweeps, e.g.
+# checkpoint_every=1000 to save more often on a resume.
+#   bash experiments/results/table1/tictactoe-resnet/run.sh [RUNS_DIR] [key=value ...]
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
 runs=${1:-runs/ttt-table1}
@@ -16,7 +17,7 @@ variants=muzero,m0off,m0gb,m0offv,m0all,decay
 net="network=resnet resnet_batch_norm=true qtransform=tree_minmax root_selection=muzero_general"
 for cell in scalar onehot; do
   python experiments/sweep.py out="$runs/$cell" envs=tictactoe variants=$variants seeds=10 \
-    $net resnet_action_plane=$cell eval_second=true
+    $net resnet_action_plane=$cell eval_second=true "${@:2}"
 done
 for cell in scalar onehot; do
   for opp in expert minimax; do
