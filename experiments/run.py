@@ -55,7 +55,7 @@ def _main(argv: list[str]) -> int:
     setup_devices(cfg.cpu_devices, [cfg.seeds], cluster)
     make_library_envs([cfg])  # a bad library id is answered before out= exists
     from offzero.distributed import barrier, is_primary
-    from offzero.experiment import eta_seconds, run_experiment
+    from offzero.experiment import StoppedUnsaved, eta_seconds, run_experiment
     from offzero.rundir import checkpoint_steps
 
     # Every process checks out= (writing nothing); then process 0 takes its lock (creating it)
@@ -103,12 +103,14 @@ def _main(argv: list[str]) -> int:
 
     try:
         summary = run_experiment(cfg, out, progress, resume=plan == "resume")
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         if bar is not None:
             bar.close()
         if checkpoint_steps(out):
             again = [a for a in argv if not a.startswith(("out=", "resume="))]
-            print(f"interrupted: checkpoint saved in {out / 'checkpoints'}; continue with "
+            what = ("the newest checkpoint is in" if isinstance(err, StoppedUnsaved) else
+                    "checkpoint saved in")
+            print(f"interrupted: {what} {out / 'checkpoints'}; continue with "
                   f"python experiments/run.py {' '.join(again)} out={out} resume=true",
                   file=sys.stderr)
         else:  # stopped while compiling: no checkpoint yet

@@ -118,6 +118,36 @@ def test_killed_run_resumes_to_the_same_numbers(tmp_path):
         run_experiment(resolve(Config(**{**SMALL, "num_envs": 4})), killed, resume=True)
 
 
+def test_second_ctrl_c_during_a_call_keeps_the_last_checkpoint(tmp_path, monkeypatch, capsys):
+    """A Ctrl-C that lands while a call runs (its input state donated to it): the run stops
+    with StoppedUnsaved, names the newest checkpoint, and a resume from it gets the rows of an
+    uninterrupted run."""
+    from offzero import experiment
+
+    cfg = resolve(Config(**SMALL))
+    full, stopped = tmp_path / "full", tmp_path / "stopped"
+    full.mkdir()
+    stopped.mkdir()
+    run_experiment(cfg, full)
+    real, seen = experiment.to_host, []
+
+    def interrupted_in_the_second_call(tree):
+        seen.append(1)
+        if len(seen) == 2:  # the host waits here for call 2's results
+            raise KeyboardInterrupt
+        return real(tree)
+
+    monkeypatch.setattr(experiment, "to_host", interrupted_in_the_second_call)
+    with pytest.raises(experiment.StoppedUnsaved):
+        run_experiment(cfg, stopped)
+    assert "nothing was saved now; the newest checkpoint is " in capsys.readouterr().err
+    assert json.loads((stopped / "checkpoints" / "latest.json").read_text()) == {"call": 1}
+    assert len(_rows(stopped / "metrics.csv")) == 1
+    monkeypatch.setattr(experiment, "to_host", real)
+    run_experiment(cfg, stopped, resume=True)
+    assert _rows(stopped / "metrics.csv") == _rows(full / "metrics.csv")
+
+
 def test_corrupt_checkpoint_is_a_clear_error_and_files_stay(tmp_path):
     cfg = resolve(Config(**SMALL))
     out = tmp_path / "run"

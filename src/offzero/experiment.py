@@ -160,6 +160,10 @@ def deferred_interrupt():
         signal.signal(signal.SIGINT, previous)
 
 
+class StoppedUnsaved(KeyboardInterrupt):
+    """A second Ctrl-C during a call: the run stopped at once and saved nothing new."""
+
+
 class RunError(RuntimeError):
     """A run cannot go on (non-finite numbers, a bad checkpoint, a config mismatch)."""
 
@@ -191,16 +195,17 @@ def run_experiment(
     checkpoints = Checkpoints(out_dir)
     try:
         call, rows = _starting_point(cfg, out_dir, checkpoints, len(runs), resume)
-        keys, state, run = _start_up(trainer, entry_arrays(runs), sharding)
-        if resume:
-            state = _restore(checkpoints, state, sharding)
-        # No buffer donation: the state of the last completed call must survive a Ctrl-C mid-call.
+        restore = (lambda like: _restore(checkpoints, like, sharding)) if resume else None
+        keys, state, run = _start_up(trainer, entry_arrays(runs), sharding, restore)
         loop = _Loop(cfg, trainer, runs, keys, sharding, run, checkpoints, progress, start,
                      time.perf_counter() - start)
         # Only process 0 writes files; the others run the same calls (see offzero.distributed).
         metrics = _open_logs(cfg, out_dir, rows) if is_primary() else None
+        # Each call is given its input state (donated), so the host loop must hold the only
+        # reference to it: one copy of the state lives at a time, not two or three.
+        holder, state = [state], None
         try:
-            call, state = _host_loop(loop, state, call, rows, metrics)
+            call, state = _host_loop(loop, holder, call, rows, metrics)
         finally:
             if metrics is not None:
                 metrics.close()
@@ -231,13 +236,17 @@ def _open_logs(cfg: Config, out_dir: Path, rows: list[dict]):
         raise
 
 
-def _start_up(trainer: Trainer, arrays: tuple, sharding) -> tuple[jax.Array, TrainState, Callable]:
-    """The entries' PRNG keys (placed as the state is), the initial state and the compiled
+def _start_up(trainer: Trainer, arrays: tuple, sharding,
+              restore: Callable | None = None) -> tuple[jax.Array, TrainState, Callable]:
+    """The entries' PRNG keys (placed as the state is), the first state and the compiled
     training call, from :func:`entry_arrays`' ``arrays``.
 
     The training loop only needs the state's shapes, so it is traced from them and compiled on a
-    second thread (XLA releases the GIL) while this one builds the state. The initial state is
-    computed once, so its program skips LLVM's costly optimisations.
+    second thread (XLA releases the GIL) while this one builds the state: the initial state, or
+    ``restore(abstract state)`` (a resume: the initial state is then never computed). The
+    initial state is computed once, so its program skips LLVM's costly optimisations. The call
+    takes its input state as a donation (its buffers become the output's), so a run holds one
+    copy of its state, not two.
     """
     if sharding is None:
         init = jax.jit(jax.vmap(trainer.init))
@@ -248,10 +257,13 @@ def _start_up(trainer: Trainer, arrays: tuple, sharding) -> tuple[jax.Array, Tra
     if sharding is not None:
         abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding),
                                 abstract)
-    lowered_run = per_entry(trainer.run, sharding).lower(abstract)
+    lowered_run = per_entry(trainer.run, sharding, donate_argnums=0).lower(abstract)
     with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="compile") as pool:
         compiling = pool.submit(lowered_run.compile)
-        state = init.lower(*arrays).compile(INIT_COMPILER_OPTIONS)(*arrays)
+        if restore is None:
+            state = init.lower(*arrays).compile(INIT_COMPILER_OPTIONS)(*arrays)
+        else:
+            state = restore(abstract)
         run = compiling.result()
     release_memory()
     return arrays[0], state, run
@@ -314,13 +326,19 @@ class _Loop(NamedTuple):
     compile_s: float
 
 
-def _host_loop(loop: _Loop, state: TrainState, call: int, rows: list[dict],
+def _host_loop(loop: _Loop, holder: list[TrainState], call: int, rows: list[dict],
                metrics: MetricsFile | None) -> tuple[int, TrainState]:
     """Runs calls until ``cfg.steps``: each call's rows go to ``rows`` and ``metrics``, a
     checkpoint every ``checkpoint_every`` train steps and on Ctrl-C. Returns the last call and
     state. The evaluation programs are compiled while the first call trains (dispatch is
-    asynchronous), so training starts as soon as its program exists."""
+    asynchronous), so training starts as soon as its program exists.
+
+    ``holder`` is a list with the first state, which this takes out, so that no caller keeps
+    a reference to a state that a call is given (donated). A Ctrl-C stops after the running
+    call and saves its state; a second one during the call stops at once, and since the
+    call's input is donated, nothing newer than the last checkpoint is saved then."""
     cfg, checkpoints = loop.cfg, loop.checkpoints
+    state = holder.pop()
     steps_per_call = loop.trainer.moves_per_call * updates_per_move(cfg)
     save_every = max(1, round(cfg.checkpoint_every / steps_per_call))
     evaluate = None
@@ -329,10 +347,12 @@ def _host_loop(loop: _Loop, state: TrainState, call: int, rows: list[dict],
             loop.progress(dict(compiled=True, compile_s=loop.compile_s))
         try:
             while int(jnp.min(state.train_step)) < cfg.steps:
-                new_state, call_metrics = loop.run(state)  # returns at once; the call runs meanwhile
+                # Returns at once, the call runs meanwhile; ``state`` is donated to it.
+                new_state, call_metrics = loop.run(state)
+                state = None
                 if evaluate is None:
                     eval_keys_of, evaluate, finite = _compile_evaluation(
-                        loop.trainer, state, loop.keys, loop.sharding)
+                        loop.trainer, new_state, loop.keys, loop.sharding)
                 results = evaluate(new_state, eval_keys_of(loop.keys, call))
                 host = to_host(dict(call_metrics, **results, _ok=finite(new_state.params),
                                     _train_step=new_state.train_step,
@@ -349,6 +369,14 @@ def _host_loop(loop: _Loop, state: TrainState, call: int, rows: list[dict],
                 if stop.is_set():  # Ctrl-C during the call: stop here, state consistent
                     raise KeyboardInterrupt
         except KeyboardInterrupt:
+            if state is None:  # a second Ctrl-C during a call, whose input was donated
+                if is_primary():
+                    last = checkpoints.latest()
+                    print(f"note: stopped during call {call + 1}; its input state was donated "
+                          "to it, so nothing was saved now; the newest checkpoint is "
+                          f"{'none' if last is None else checkpoints.directory / str(last)}",
+                          file=sys.stderr, flush=True)
+                raise StoppedUnsaved from None
             checkpoints.save(call, state)
             raise
     return call, state
