@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from offzero.config import Config, preset_of
+from offzero.config import Config, env_slug, preset_of
 from offzero.solved import WINDOW_EPISODES, solved_over_episodes
 
 # The paper's Table 1: final reward mean ± spread; TicTacToe: (muzero, opponent) reward.
@@ -197,7 +197,7 @@ def summarise(groups: dict, paper_columns: bool = True) -> list[dict]:
         paper = PAPER.get(game, {}).get(variant) if paper_columns else None
         row["paper"] = paper
         row["diff"] = None if paper is None else row["mean"] - paper[0]
-        if game == "tictactoe":
+        if all("opponent_reward" in rows[-1] for rows in seed_rows.values()):  # two players
             row["opponent"] = float(np.mean([r[-1]["opponent_reward"] for r in seed_rows.values()]))
             row["sides"] = side_rates(seed_rows)
         steps, mean, _, _ = curves(seed_rows)
@@ -297,7 +297,7 @@ def figures(groups: dict, out: Path, band: str = "minmax", window: int = 1) -> l
             ax.legend(fontsize=8)
         what = "95% bootstrap CI of the mean" if band == "ci" else "min-max band over seeds"
         axes[0][0].set_ylabel(f"test return (mean, {what})")
-        written += save(fig, out / f"curves-{game}")
+        written += save(fig, out / f"curves-{env_slug(game)}")
     return written
 
 
@@ -387,7 +387,7 @@ def profiles(groups: dict, out: Path) -> list[Path]:
                       for (_, v, st), f in finals.items() if st == setting}
             profile_panel(ax, scores, colors, lo, hi)
             ax.set_title(f"{game} {setting}".strip())
-        written += save(fig, out / f"profile-{game}")
+        written += save(fig, out / f"profile-{env_slug(game)}")
     return written
 
 

@@ -183,3 +183,16 @@ def test_tictactoe_wins_draws_and_losses_per_side(tmp_path):
     assert "W/D/L moving first 0.75 / 0.12 / 0.12; W/D/L moving second 0.25 / 0.25 / 0.50" in muzero
     decay = next(line for line in text.splitlines() if "| decay |" in line)
     assert "W/D/L" not in decay and "opponent reward 0.00" in decay
+
+
+def test_every_two_player_game_gets_the_per_side_rates(tmp_path):
+    """Any game whose test games have an opponent (a pgx game here), not only TicTacToe."""
+    sides = {0: [0.5, 0.25, 0.25, 0.0, 0.5, 0.5], 1: [1.0, 0.0, 0.0, 0.5, 0.0, 0.5]}
+    _write_run(tmp_path / "a", "pgx:connect_four", "muzero", {0: [0, 1], 1: [0, 0]}, sides=sides)
+    out = tmp_path / "out"
+    assert report.main([str(tmp_path / "a"), "--out", str(out)]) == 0
+    row = next(line for line in (out / "report.md").read_text().splitlines()
+               if "| muzero |" in line)
+    assert "| pgx:connect_four |" in row
+    assert "W/D/L moving first 0.75 / 0.12 / 0.12; W/D/L moving second 0.25 / 0.25 / 0.50" in row
+    assert (out / "curves-pgx-connect_four.png").exists()  # no ':' in file names
