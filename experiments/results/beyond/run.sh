@@ -7,7 +7,8 @@
 #   moving first and second; then each final checkpoint plays 64 games per seed and side
 #   against random and against the 2-ply opponent.
 # - Acrobot-v1 (gymnax:Acrobot-v1, the gymnax preset: the paper's Cartpole settings): muzero
-#   and decay x 6 seeds, 15k train steps.
+#   and decay x 6 seeds, 15k train steps; and again with support_size=20 (values to about
+#   -400; the preset's 10 reaches about -120, a 500-step episode returns -259).
 # Resumable: run it again to continue. Keys after RUNS_DIR go to every sweep.
 #   bash experiments/results/beyond/run.sh [RUNS_DIR] [key=value ...]
 set -euo pipefail
@@ -18,6 +19,8 @@ python experiments/sweep.py out="$runs/connect_four" envs=pgx:connect_four \
   variants=muzero,m0offv,decay seeds=6 steps=10000 eval_second=true "${@:2}"
 python experiments/sweep.py out="$runs/acrobot" envs=gymnax:Acrobot-v1 variants=muzero,decay \
   seeds=6 steps=15000 "${@:2}"
+python experiments/sweep.py out="$runs/acrobot-support20" envs=gymnax:Acrobot-v1 \
+  variants=muzero,decay seeds=6 steps=15000 support_size=20 "${@:2}"
 for opp in random ply2; do
   [ -e "$here/eval64-connect_four-$opp.json" ] || python experiments/evaluate.py \
     "$runs/connect_four/pgx-connect_four-0" eval_episodes=64 eval_second=true opponent=$opp \
@@ -25,3 +28,5 @@ for opp in random ply2; do
 done
 python experiments/report.py "$runs/connect_four/pgx-connect_four-0" --out "$here/connect_four"
 python experiments/report.py "$runs/acrobot/gymnax-Acrobot-v1-0" --out "$here/acrobot"
+python experiments/report.py "$runs/acrobot-support20/gymnax-Acrobot-v1-0" \
+  --out "$here/acrobot-support20"
