@@ -265,6 +265,10 @@ PRESETS: dict[str, dict] = {
 PRESETS["pgx:tic_tac_toe"] = dict(PRESETS["tictactoe"], network="fc", opponent="ply2")
 PRESETS["gymnax:CartPole-v1"] = dict(PRESETS["cartpole"])
 del PRESETS["gymnax:CartPole-v1"]["opponent"]
+# Acrobot-v1 pays -1 a step for up to 500 steps (-259 at discount 0.997); Cartpole's support of
+# 10 holds values down to about -120 only, and MuZero did not learn with it; 20 holds -400
+# (docs/results.md, "Beyond the paper").
+PRESETS["gymnax:Acrobot-v1"] = dict(PRESETS["gymnax:CartPole-v1"], support_size=20)
 # Connect Four: muzero-general's games/connect4.py for the game and the network (max_moves 42,
 # discount 1, root_dirichlet_alpha 0.3, support_size 10, encoding_size 32, fc layers
 # [] [64] [64] [] [], value_loss_weight 0.25, num_unroll_steps = td_steps = 42, temperature 1);

@@ -6,9 +6,9 @@
 #   shortened for two CPU cores), test games against the 2-ply search opponent with MuZero
 #   moving first and second; then each final checkpoint plays 64 games per seed and side
 #   against random and against the 2-ply opponent.
-# - Acrobot-v1 (gymnax:Acrobot-v1, the gymnax preset: the paper's Cartpole settings): muzero
-#   and decay x 6 seeds, 15k train steps; and again with support_size=20 (values to about
-#   -400; the preset's 10 reaches about -120, a 500-step episode returns -259).
+# - Acrobot-v1 (gymnax:Acrobot-v1): muzero and decay x 6 seeds, 15k train steps, with the
+#   paper's Cartpole settings (support_size=10: values to about -120, where a 500-step episode
+#   returns -259) and with its preset's support_size=20 (values to about -400).
 # Resumable: run it again to continue. Keys after RUNS_DIR go to every sweep.
 #   bash experiments/results/beyond/run.sh [RUNS_DIR] [key=value ...]
 set -euo pipefail
@@ -18,7 +18,7 @@ here=experiments/results/beyond
 python experiments/sweep.py out="$runs/connect_four" envs=pgx:connect_four \
   variants=muzero,m0offv,decay seeds=6 steps=10000 eval_second=true "${@:2}"
 python experiments/sweep.py out="$runs/acrobot" envs=gymnax:Acrobot-v1 variants=muzero,decay \
-  seeds=6 steps=15000 "${@:2}"
+  seeds=6 steps=15000 support_size=10 "${@:2}"
 python experiments/sweep.py out="$runs/acrobot-support20" envs=gymnax:Acrobot-v1 \
   variants=muzero,decay seeds=6 steps=15000 support_size=20 "${@:2}"
 for opp in random ply2; do
