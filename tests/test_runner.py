@@ -92,12 +92,16 @@ def _rows(path):
         return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
 
 
-def test_killed_run_resumes_to_the_same_numbers(tmp_path):
-    cfg = resolve(Config(**SMALL))
-    full = tmp_path / "full"
-    full.mkdir()
-    run_experiment(cfg, full)
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory) -> Path:
+    """The metrics.csv of an uninterrupted ``SMALL`` run, which the stopped runs must match."""
+    full = tmp_path_factory.mktemp("full")
+    run_experiment(resolve(Config(**SMALL)), full)
+    return full / "metrics.csv"
 
+
+def test_killed_run_resumes_to_the_same_numbers(tmp_path, uninterrupted):
+    cfg = resolve(Config(**SMALL))
     killed = tmp_path / "killed"
     killed.mkdir()
 
@@ -111,24 +115,23 @@ def test_killed_run_resumes_to_the_same_numbers(tmp_path):
     # A resume may save more or less often (checkpoint_every is not compared); same numbers.
     saves = resolve(Config(**{**SMALL, "checkpoint_every": 40}))
     summary = run_experiment(saves, killed, resume=True)
-    assert _rows(killed / "metrics.csv") == _rows(full / "metrics.csv")
+    assert _rows(killed / "metrics.csv") == _rows(uninterrupted)
     assert summary["train_steps"] == [60]
     assert json.loads((killed / "config.json").read_text())["checkpoint_every"] == 20
     with pytest.raises(Exception, match="num_envs=4 differs"):
         run_experiment(resolve(Config(**{**SMALL, "num_envs": 4})), killed, resume=True)
 
 
-def test_second_ctrl_c_during_a_call_keeps_the_last_checkpoint(tmp_path, monkeypatch, capsys):
+def test_second_ctrl_c_during_a_call_keeps_the_last_checkpoint(tmp_path, monkeypatch, capsys,
+                                                               uninterrupted):
     """A Ctrl-C that lands while a call runs (its input state donated to it): the run stops
     with StoppedUnsaved, names the newest checkpoint, and a resume from it gets the rows of an
     uninterrupted run."""
     from offzero import experiment
 
     cfg = resolve(Config(**SMALL))
-    full, stopped = tmp_path / "full", tmp_path / "stopped"
-    full.mkdir()
+    stopped = tmp_path / "stopped"
     stopped.mkdir()
-    run_experiment(cfg, full)
     real, seen = experiment.to_host, []
 
     def interrupted_in_the_second_call(tree):
@@ -145,7 +148,7 @@ def test_second_ctrl_c_during_a_call_keeps_the_last_checkpoint(tmp_path, monkeyp
     assert len(_rows(stopped / "metrics.csv")) == 1
     monkeypatch.setattr(experiment, "to_host", real)
     run_experiment(cfg, stopped, resume=True)
-    assert _rows(stopped / "metrics.csv") == _rows(full / "metrics.csv")
+    assert _rows(stopped / "metrics.csv") == _rows(uninterrupted)
 
 
 def test_corrupt_checkpoint_is_a_clear_error_and_files_stay(tmp_path):

@@ -11,6 +11,7 @@ import jax.numpy as jnp
 
 from offzero.envs.adapters import make
 from offzero.envs.opponents import get_opponent
+from offzero.testgames import outcomes
 
 GAMES = 1000
 
@@ -32,8 +33,8 @@ def first_player_rates(env, first, second, key):
     returns = jnp.zeros((GAMES, 2))
     (_, returns), _ = jax.lax.scan(step, (state, returns),
                                    jax.random.split(key, env.max_episode_steps))
-    margin = returns[:, 0] - returns[:, 1]
-    return jnp.stack([jnp.mean(margin > 0), jnp.mean(margin == 0), jnp.mean(margin < 0)])
+    result = outcomes(returns[:, 0], returns[:, 1], two_player=True)  # the test games' rule
+    return jnp.stack([result["win"], result["draw"], result["loss_rate"]])
 
 
 def random_policy_returns(env, key):
