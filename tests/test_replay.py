@@ -271,3 +271,29 @@ def test_gather_helpers():
     np.testing.assert_allclose(obs, [[14, 15], [2, 3]])
     ex = jax.jit(replay.gather_extras)(buf, jnp.array([1]), jnp.array([2]))
     assert ex["mask"].shape == (1, 4) and not bool(ex["mask"].any())
+
+
+def test_actions_and_players_are_stored_narrow_and_read_as_int32():
+    assert [replay.index_dtype(n) for n in (2, 128, 129, 4672, 40_000)] == [
+        jnp.int8, jnp.int8, jnp.int16, jnp.int16, jnp.int32]
+    from offzero.offpolicy import OffPolicyTargets
+
+    extras = OffPolicyTargets.zeros(2, 9, replay.index_dtype(9))
+    buf = replay.init(3, 4, (1,), 9, extras)
+    assert buf.actions.dtype == buf.to_play.dtype == buf.extras.actions.dtype == jnp.int8
+    buf = buf.replace(extras=buf.extras._replace(actions=buf.extras.actions.at[1, 2].set(8)))
+    got = replay.gather_extras(buf, jnp.array([1]), jnp.array([2]))
+    assert got.actions.dtype == jnp.int32 and got.actions.tolist() == [[8, 8, 8]]
+    assert got.reward.dtype == jnp.float32 and got.mask.dtype == jnp.bool_
+
+
+def test_a_checkpoint_of_int32_actions_restores_into_the_narrow_buffer(tmp_path):
+    from offzero.checkpoint import Checkpoints
+
+    narrow = replay.init(3, 4, (1,), 9)
+    wide = narrow.replace(actions=jnp.full((3, 4), 8, jnp.int32),
+                          to_play=jnp.ones((3, 5), jnp.int32))  # the layout before index_dtype
+    Checkpoints(tmp_path).save(1, wide)
+    call, got = Checkpoints(tmp_path).restore(narrow)
+    assert call == 1 and got.actions.dtype == jnp.int8 and got.actions.tolist() == [[8] * 4] * 3
+    assert got.to_play.dtype == jnp.int8 and got.to_play.tolist() == [[1] * 5] * 3

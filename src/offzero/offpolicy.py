@@ -27,7 +27,8 @@ from offzero.greedy_path import GreedyPath, greedy_value_targets
 class OffPolicyTargets(NamedTuple):
     """Simulated-trajectory targets for one position (leading axes appear when vmapped).
 
-    actions: ``[K+1]`` int32, a^k fed to dynamics step k (entry 0 unused).
+    actions: ``[K+1]`` int32 (stored narrower, ``replay.index_dtype``), a^k fed to dynamics step k
+             (entry 0 unused).
     reward: ``[K+1]`` u^k for k >= 1 (entry 0 unused, 0).
     value: ``[K+1]`` z^k.
     policy: ``[K+1, A]`` visit distribution at s^k; uniform at the leaf and past the end.
@@ -44,11 +45,12 @@ class OffPolicyTargets(NamedTuple):
     mask: jax.Array
 
     @staticmethod
-    def zeros(num_unroll_steps: int, num_actions: int) -> OffPolicyTargets:
-        """All-zero targets of one position: the template of the replay buffer's fields."""
+    def zeros(num_unroll_steps: int, num_actions: int, action_dtype=jnp.int32) -> OffPolicyTargets:
+        """All-zero targets of one position: the template of the replay buffer's fields (which
+        stores the actions as ``replay.index_dtype(num_actions)``)."""
         k1 = num_unroll_steps + 1
         return OffPolicyTargets(
-            actions=jnp.zeros((k1,), jnp.int32), reward=jnp.zeros((k1,), jnp.float32),
+            actions=jnp.zeros((k1,), action_dtype), reward=jnp.zeros((k1,), jnp.float32),
             value=jnp.zeros((k1,), jnp.float32), policy=jnp.zeros((k1, num_actions), jnp.float32),
             mask=jnp.zeros((k1,), jnp.bool_))
 

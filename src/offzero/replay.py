@@ -15,6 +15,8 @@ Layout (``G`` games, ``T`` = max moves, ``A`` actions), muzero-general's ``GameH
   (muzero-general ``action_history[j] = actions[j-1]``, ``reward_history[j] = rewards[j-1]``).
 * ``root_values [G, T]`` (from ``to_play[t]``'s view), ``policies [G, T, A]`` (visit fractions).
 * ``to_play [G, T+1]``, ``legal [G, T+1, A]``.
+* Actions and players are stored in the narrowest integer type that holds them
+  (:func:`index_dtype`: int8 up to 128 actions); readers get them back as int32.
 * ``lengths [G]``: moves of a finished game, 0 for empty or in-progress slots.
 * ``priorities [G, T]``: position priorities, already ``|err|^alpha``, 0 past the end.
 * ``extras``: a pytree of extra per-position fields, every leaf ``[G, T, ...]`` (the trainer
@@ -73,6 +75,16 @@ class ReplayBuffer:
         return self.rewards.shape[-1]
 
 
+def index_dtype(n: int) -> jnp.dtype:
+    """The narrowest signed integer type that holds ``0 .. n-1``: how the buffer stores actions
+    (``n`` = the number of actions) and players. A buffer of int32 actions was most of the
+    bytes that are not floats; one byte holds every game of the paper's."""
+    for dtype in (jnp.int8, jnp.int16):
+        if n <= jnp.iinfo(dtype).max + 1:
+            return jnp.dtype(dtype)
+    return jnp.dtype(jnp.int32)
+
+
 def init(
     capacity: int,
     max_len: int,
@@ -89,11 +101,11 @@ def init(
     extras = jax.tree.map(lambda x: jnp.zeros((g, t, *x.shape), x.dtype), extras_like)
     return ReplayBuffer(
         obs=jnp.zeros((g, t + 1, *obs_shape), jnp.float32),
-        actions=jnp.zeros((g, t), jnp.int32),
+        actions=jnp.zeros((g, t), index_dtype(a)),
         rewards=jnp.zeros((g, t), jnp.float32),
         root_values=jnp.zeros((g, t), jnp.float32),
         policies=jnp.zeros((g, t, a), jnp.float32),
-        to_play=jnp.zeros((g, t + 1), jnp.int32),
+        to_play=jnp.zeros((g, t + 1), index_dtype(2)),
         legal=jnp.zeros((g, t + 1, a), bool),
         lengths=jnp.zeros((g,), jnp.int32),
         priorities=jnp.zeros((g, t), jnp.float32),
@@ -228,7 +240,7 @@ def finish(
     """
     finished = finished.astype(bool)
     g = _target_slots(buf, slots, finished)
-    to_play = buf.to_play.at[g, length].set(final_to_play.astype(jnp.int32), mode="drop")
+    to_play = buf.to_play.at[g, length].set(final_to_play.astype(buf.to_play.dtype), mode="drop")
     safe = jnp.clip(slots, 0, buf.capacity - 1)
     prio = functools.partial(
         initial_priorities,
@@ -372,5 +384,10 @@ def gather_obs(buf: ReplayBuffer, game_idx: jax.Array, pos: jax.Array) -> jax.Ar
 
 def gather_extras(buf: ReplayBuffer, game_idx: jax.Array, pos: jax.Array) -> Any:
     """The extra per-position fields at the sampled positions: ``buf.extras`` with ``[B, ...]``
-    leaves."""
-    return jax.tree.map(lambda field: field[game_idx, pos], buf.extras)
+    leaves, integers (stored narrow, :func:`index_dtype`) as int32."""
+
+    def read(field: jax.Array) -> jax.Array:
+        x = field[game_idx, pos]
+        return x.astype(jnp.int32) if jnp.issubdtype(x.dtype, jnp.signedinteger) else x
+
+    return jax.tree.map(read, buf.extras)

@@ -74,7 +74,8 @@ def make_init(cfg: Config, env: Any, net: Network, tx, uses_offpolicy: bool) -> 
         k_net, k_env, key = jax.random.split(key, 3)
         dummy_obs = jnp.zeros((1, *env.observation_shape), jnp.float32)
         params = net.init(k_net, dummy_obs, jnp.zeros((1,), jnp.int32))
-        extras = (OffPolicyTargets.zeros(cfg.num_unroll_steps, env.num_actions)
+        extras = (OffPolicyTargets.zeros(cfg.num_unroll_steps, env.num_actions,
+                                         replay.index_dtype(env.num_actions))
                   if uses_offpolicy else None)
         buffer = replay.init(cfg.buffer_size, env.max_episode_steps, env.observation_shape,
                              env.num_actions, extras)
