@@ -1,6 +1,6 @@
 """Benchmarks: ``python experiments/bench.py [SECTION ...] [key=value ...] [--quick]``.
 
-Sections: envs, search, train, run, pool, peers (each one module of experiments/bench_sections/,
+Sections: envs, search, train, profile, run, pool, peers (each one module of experiments/bench_sections/,
 whose docstring says what it measures and how it counts). Each writes its own key of the JSON
 file ``out`` (other keys are kept). No section, or ``all``: every section in that order, each in
 a fresh process (envs sets the number of XLA host devices, which must not leak into the others,
@@ -27,7 +27,7 @@ from bench_sections.common import CommonKeys  # noqa: E402
 from offzero.cli import fields_of, guarded, help_text, parse, wants_help  # noqa: E402
 from offzero.config import ConfigError  # noqa: E402
 
-SECTIONS = ("envs", "search", "train", "run", "pool", "peers")
+SECTIONS = ("envs", "search", "train", "profile", "run", "pool", "peers")
 MODULES = {name: importlib.import_module(f"bench_sections.{name}") for name in SECTIONS}
 
 

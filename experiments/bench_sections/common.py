@@ -71,6 +71,26 @@ def check_variants(text: str, name: str) -> None:
             raise ConfigError(f"{name}: unknown variant '{v}'; one of {', '.join(VARIANTS)}")
 
 
+def start_jax(cpu_devices: int, compile_cache: str) -> None:
+    """Before JAX starts: ``cpu_devices`` > 1 splits the CPU into that many single-threaded
+    devices (``run.py``'s ``cpu_devices``); then the persistent compile cache (or off)."""
+    from offzero.cli import enable_compile_cache
+
+    if cpu_devices > 1:
+        from offzero.distributed import configure_cpu_devices
+
+        configure_cpu_devices(cpu_devices, [cpu_devices])
+    enable_compile_cache(compile_cache)
+
+
+def games_and_variants(games: str, variants: str, quick: bool,
+                       quick_game: str) -> tuple[list[str], list[str]]:
+    """The comma lists ``games`` and ``variants``, or by default the three paper games and
+    muzero, m0offv (quick: ``quick_game`` and muzero)."""
+    return (str_list(games) or ([quick_game] if quick else ["cartpole", "minigrid", "tictactoe"]),
+            str_list(variants) or (["muzero"] if quick else ["muzero", "m0offv"]))
+
+
 def command_line() -> str:
     """The command that wrote a section, as a user would type it."""
     script = os.path.relpath(sys.argv[0]) if sys.argv and sys.argv[0] else "experiments/bench.py"

@@ -31,11 +31,13 @@ from bench_sections.common import (
     CommonKeys,
     check_variants,
     command_line,
+    games_and_variants,
     int_list,
     loadavg,
     machine,
     merge_json,
     peak_rss_mb,
+    start_jax,
     str_list,
 )
 from offzero.config import ConfigError, check_env_name, key
@@ -168,17 +170,9 @@ def _cost_summary(rows: list[dict], game: str, variant: str) -> dict[str, Any]:
 
 
 def main(keys: Keys, common: CommonKeys) -> int:
-    from offzero.cli import enable_compile_cache
-
-    if keys.train_cpu_devices > 1:  # before JAX starts: single-threaded devices, as run.py's auto
-        from offzero.distributed import configure_cpu_devices
-
-        configure_cpu_devices(keys.train_cpu_devices, [keys.train_cpu_devices])
-    enable_compile_cache(common.compile_cache)
-    games = str_list(keys.train_games) or (
-        ["tictactoe"] if common.quick else ["cartpole", "minigrid", "tictactoe"])
-    variants = str_list(keys.train_variants) or (
-        ["muzero"] if common.quick else ["muzero", "m0offv"])
+    start_jax(keys.train_cpu_devices, common.compile_cache)
+    games, variants = games_and_variants(keys.train_games, keys.train_variants, common.quick,
+                                         "tictactoe")
     seeds_list = (int_list(keys.train_seeds, "train_seeds") if keys.train_seeds
                   else [1] if common.quick else [1, 4, 10, 32])
     eval_every = keys.train_eval_every or (50 if common.quick else 300)
