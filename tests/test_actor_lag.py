@@ -62,19 +62,12 @@ def _calls(cfg, calls):
     return trainer, states, metrics
 
 
-@pytest.fixture(scope="module")
-def lag_4():
-    """14 calls with actor_lag=4, shared by the two tests that need that program (the first 10
-    calls are those of a 10-call run: the loop is deterministic)."""
-    return _calls(resolve(Config(**TINY, actor_lag=4)), 14)
-
-
-@pytest.mark.xdist_group("actor_lag_4")  # one worker runs the shared lag-4 program
-def test_acting_params_are_those_of_the_last_refresh(lag_4):
+def test_acting_params_are_those_of_the_last_refresh():
     """In the whole loop (2 updates a move, one move a call), with actor_lag=4 the acting
     parameters after each call are the learner's at the last multiple of 4 (the initial ones
     before it), and the test games keep using the current ones."""
-    trainer, states, _ = lag_4
+    cfg = resolve(Config(**TINY, actor_lag=4))
+    trainer, states, _ = _calls(cfg, 14)
     assert trainer.moves_per_call == 1 and all(isinstance(s, ActorTrainState) for s in states)
     init = trainer.init(jax.random.PRNGKey(0))
     by_step = {0: init.params} | {int(s.train_step): s.params for s in states}
@@ -87,15 +80,14 @@ def test_acting_params_are_those_of_the_last_refresh(lag_4):
                                             jax.tree.leaves(s.params)[0]) for s in stale)
 
 
-@pytest.mark.xdist_group("actor_lag_4")
-def test_lag_1_is_lag_0_and_lag_4_differs(lag_4):
+def test_lag_1_is_lag_0_and_lag_4_differs():
     """actor_lag=1 refreshes after every update, so it acts as actor_lag=0 does: the same
     numbers, bit for bit, from a program with the copy; actor_lag=4 changes them. actor_lag=0
     keeps the state's layout (and so its checkpoints') as before the key existed."""
     base = resolve(Config(**TINY))
     _, s0, m0 = _calls(base, 10)
     _, s1, m1 = _calls(dataclasses.replace(base, actor_lag=1), 10)
-    m4 = lag_4[2][:10]
+    _, _, m4 = _calls(dataclasses.replace(base, actor_lag=4), 10)
     assert type(s0[-1]) is TrainState and type(s1[-1]) is ActorTrainState
     assert [f.name for f in dataclasses.fields(TrainState)][-1] == "decay"
     for a, b in zip(m0, m1, strict=True):

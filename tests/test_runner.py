@@ -100,7 +100,6 @@ def uninterrupted(tmp_path_factory) -> Path:
     return full / "metrics.csv"
 
 
-@pytest.mark.xdist_group("runner_uninterrupted")  # one worker runs the shared reference
 def test_killed_run_resumes_to_the_same_numbers(tmp_path, uninterrupted):
     cfg = resolve(Config(**SMALL))
     killed = tmp_path / "killed"
@@ -123,7 +122,6 @@ def test_killed_run_resumes_to_the_same_numbers(tmp_path, uninterrupted):
         run_experiment(resolve(Config(**{**SMALL, "num_envs": 4})), killed, resume=True)
 
 
-@pytest.mark.xdist_group("runner_uninterrupted")
 def test_second_ctrl_c_during_a_call_keeps_the_last_checkpoint(tmp_path, monkeypatch, capsys,
                                                                uninterrupted):
     """A Ctrl-C that lands while a call runs (its input state donated to it): the run stops

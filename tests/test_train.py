@@ -21,7 +21,6 @@ def tiny():
     return cfg, jax.jit(trainer.train), jax.jit(jax.vmap(trainer.train))
 
 
-@pytest.mark.xdist_group("train_tiny")  # one worker compiles the module's program once
 def test_two_variants_vmapped_equal_separate_runs(tiny):
     cfg, single_train, vmapped_train = tiny
     weights = jnp.array([[1.0, 1.0, 0.0, 0.0], [1.0, 1.0, 1.0, 0.0]])
@@ -38,7 +37,6 @@ def test_two_variants_vmapped_equal_separate_runs(tiny):
     assert int(both["train_step"][0, -1]) == cfg.steps
 
 
-@pytest.mark.xdist_group("train_tiny")
 def test_same_seed_same_numbers(tiny):
     _, single_train, _ = tiny
     w = jnp.array([1.0, 1.0, 1.0, 0.0])
