@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from offzero.config import ConfigError, key
+from offzero.config import ConfigError, check_env_name, key
 
 RUN_PY = str(Path(__file__).resolve().parents[1] / "run.py")
 
@@ -59,6 +59,16 @@ def int_list(text: str, name: str) -> list[int]:
 
 def str_list(text: str) -> list[str]:
     return [x.strip() for x in text.split(",") if x.strip()]
+
+
+def check_games(text: str, name: str) -> None:
+    """A :class:`ConfigError` naming key ``name`` for a name in the comma list ``text`` that is
+    neither one of the paper's games nor a library env (``pgx:connect_four``, ...)."""
+    for game in str_list(text):
+        try:
+            check_env_name(game)
+        except ConfigError as err:
+            raise ConfigError(f"{name}: {err}") from None
 
 
 def check_variants(text: str, name: str) -> None:

@@ -45,6 +45,7 @@ from typing import Any
 
 from bench_sections.common import (
     CommonKeys,
+    check_games,
     check_variants,
     command_line,
     games_and_variants,
@@ -53,9 +54,8 @@ from bench_sections.common import (
     machine,
     merge_json,
     start_jax,
-    str_list,
 )
-from offzero.config import ConfigError, check_env_name, key
+from offzero.config import key
 
 ABOUT = "where one training call's time goes: its halves, cores busy, FLOPs against the machine"
 
@@ -81,11 +81,7 @@ class Keys:
 
 
 def check(keys: Keys) -> None:
-    for g in str_list(keys.profile_games):
-        try:
-            check_env_name(g)
-        except ConfigError as err:
-            raise ConfigError(f"profile_games: {err}") from None
+    check_games(keys.profile_games, "profile_games")
     check_variants(keys.profile_variants, "profile_variants")
     if keys.profile_seeds:
         int_list(keys.profile_seeds, "profile_seeds")
@@ -126,16 +122,20 @@ def _where(eqn) -> str:
     return NO_SOURCE
 
 
+def _source(total: dict, where: str) -> dict[str, float]:
+    """``total``'s counts of the function ``where`` (zeros the first time)."""
+    return total["by_source"].setdefault(where, {"matmul_flops": 0.0, "other_elements": 0.0})
+
+
 def _add(total: dict, part: dict) -> None:
+    """Adds the counts ``part`` (of a sub-program) into ``total``, function by function."""
     for k, v in part.items():
-        if k == "by_source":
-            for where, n in v.items():
-                mine = total["by_source"].setdefault(where, {"matmul_flops": 0.0,
-                                                             "other_elements": 0.0})
-                for kk in mine:
-                    mine[kk] += n[kk]
-        else:
+        if k != "by_source":
             total[k] += v
+    for where, counts in part["by_source"].items():
+        mine = _source(total, where)
+        for k in mine:
+            mine[k] += counts[k]
 
 
 def count_ops(jaxpr, times: float = 1.0) -> dict[str, Any]:
@@ -147,8 +147,7 @@ def count_ops(jaxpr, times: float = 1.0) -> dict[str, Any]:
 
     def own(kind: str, n: float, eqn) -> None:
         total[kind] += n
-        _add(total, {"by_source": {_where(eqn): {"matmul_flops": 0.0, "other_elements": 0.0,
-                                                 kind: n}}})
+        _source(total, _where(eqn))[kind] += n
 
     for eqn in jaxpr.eqns:
         name, params = eqn.primitive.name, eqn.params
@@ -183,7 +182,7 @@ def top_sources(ops: dict, kind: str, n: int = 5) -> list[tuple[str, float]]:
     return [(where, v[kind] / total) for where, v in ranked]
 
 
-def program_ops(fn, *args) -> dict[str, float]:
+def program_ops(fn, *args) -> dict[str, Any]:
     """:func:`count_ops` of ``fn``'s jaxpr at ``args`` (arrays or shape structs)."""
     import jax
 
@@ -206,8 +205,9 @@ def timed(fn, state, calls: int) -> dict[str, float]:
 
 
 def reference_rates(sharding, devices: int) -> dict[str, float]:
-    """The machine's matmul FLOP/s (one 1024^3 float32 matmul per device at once) and the
-    latency of one small dependent op, on the devices the profile runs on."""
+    """The machine's matmul FLOP/s (one 1024^3 float32 matmul per device at once), its
+    pointwise rate (other-op elements per second, counted as :func:`program_ops` counts them)
+    and the latency of one small dependent op, on the devices the profile runs on."""
     import jax
     import jax.numpy as jnp
 
@@ -245,27 +245,21 @@ def profile_setting(game: str, variant: str, seeds: int, calls: int, eval_every:
 
     from offzero.config import Config, resolve, updates_per_move
     from offzero.experiment import per_entry, run_sharding, seed_keys
-    from offzero.learner import make_learner, make_optimizer
-    from offzero.selfplay import make_self_play, offpolicy_enabled
-    from offzero.train import make_actor_refresh, make_train
+    from offzero.train import make_train
 
     cfg = resolve(Config(env=game, variant=variant, seeds=seeds, steps=10**6, eval_every=eval_every,
                          **({"n": 6} if game == "minigrid" else {})))
     trainer = make_train(cfg)
-    env, net, moves = trainer.env, trainer.net, trainer.moves_per_call
-    upm = updates_per_move(cfg)
-    self_play = make_self_play(cfg, env, net, trainer.policy)
-    learner = make_actor_refresh(cfg, make_learner(cfg, env, net, make_optimizer(cfg),
-                                                   offpolicy_enabled(cfg)))
+    moves, upm = trainer.moves_per_call, updates_per_move(cfg)
 
     def play_only(ts):  # the call's moves without their train steps
         def move(ts, _):
             key, k_play = jax.random.split(ts.key)
-            return self_play(ts.replace(key=key), k_play)[0], None
+            return trainer.self_play(ts.replace(key=key), k_play)[0], None
         return jax.lax.scan(move, ts, None, length=moves)[0]
 
     def learn_only(ts):  # the call's train steps without their moves
-        return jax.lax.scan(learner, ts, jax.random.split(ts.key, moves * upm))[0]
+        return jax.lax.scan(trainer.train_step, ts, jax.random.split(ts.key, moves * upm))[0]
 
     sharding = run_sharding(cfg, seeds)
     state = jax.jit(jax.vmap(trainer.init), out_shardings=sharding)(seed_keys(cfg))

@@ -29,6 +29,7 @@ from typing import Any
 from bench_sections.common import (
     MUZERO_GENERAL_HISTORY,
     CommonKeys,
+    check_games,
     check_variants,
     command_line,
     games_and_variants,
@@ -38,9 +39,8 @@ from bench_sections.common import (
     merge_json,
     peak_rss_mb,
     start_jax,
-    str_list,
 )
-from offzero.config import ConfigError, check_env_name, key
+from offzero.config import key
 
 ABOUT = "train/env steps/s of the vmapped training loop per game, variant and seed count"
 
@@ -71,11 +71,7 @@ class Keys:
 
 
 def check(keys: Keys) -> None:
-    for g in str_list(keys.train_games):  # the paper's games, or library envs (pgx:connect_four, ...)
-        try:
-            check_env_name(g)
-        except ConfigError as err:
-            raise ConfigError(f"train_games: {err}") from None
+    check_games(keys.train_games, "train_games")  # the paper's games, or library envs
     check_variants(keys.train_variants, "train_variants")
     for name in ("train_seeds", "train_num_envs"):
         if getattr(keys, name):

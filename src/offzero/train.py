@@ -56,6 +56,8 @@ class Trainer(NamedTuple):
     train: Callable  # (key, weights, decay) -> (TrainState, metrics per host call)
     moves_per_call: int
     num_calls: int
+    self_play: Callable  # (TrainState, key) -> (TrainState, path statistics): one move, no update
+    train_step: Callable  # (TrainState, key) -> (TrainState, (metrics, did_update)): one update
 
 
 def env_from_config(cfg: Config) -> Any:
@@ -157,7 +159,8 @@ def make_train(cfg: Config, env: Any = None, policy: PolicyFactory | None = None
     moves_per_call = max(1, -(-cfg.eval_every // upm))
     init = make_init(cfg, env, net, tx, uses_offpolicy)
     learner = make_actor_refresh(cfg, make_learner(cfg, env, net, tx, uses_offpolicy))
-    run = make_run(cfg, make_self_play(cfg, env, net, search), learner, moves_per_call)
+    self_play = make_self_play(cfg, env, net, search)
+    run = make_run(cfg, self_play, learner, moves_per_call)
     test_move = make_test_move(cfg, env, search)
     evaluate = make_evaluate(cfg, env, test_move)
     # Training waits for the first finished game, so allow for one longest game of warm-up.
@@ -175,4 +178,4 @@ def make_train(cfg: Config, env: Any = None, policy: PolicyFactory | None = None
         return jax.lax.scan(call, ts, eval_keys)
 
     return Trainer(cfg, env, net, search, init, run, evaluate, test_move, train, moves_per_call,
-                   num_calls)
+                   num_calls, self_play, learner)
