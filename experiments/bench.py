@@ -1,10 +1,11 @@
 """Benchmarks: ``python experiments/bench.py [SECTION ...] [key=value ...] [--quick]``.
 
-Sections: envs, search, train, profile, run, pool, peers (each one module of experiments/bench_sections/,
-whose docstring says what it measures and how it counts). Each writes its own key of the JSON
-file ``out`` (other keys are kept). No section, or ``all``: every section in that order, each in
-a fresh process (envs sets the number of XLA host devices, which must not leak into the others,
-and each section's peak RSS is its own); so are several named sections. ``--quick`` (or
+Sections: envs, search, train, profile, run, evals, pool, peers (each one module of
+experiments/bench_sections/, whose docstring says what it measures and how it counts). Each
+writes its own key of the JSON file ``out`` (other keys are kept). No section, or ``all``: every
+section in that order, each in a fresh process (envs sets the number of XLA host devices, which
+must not leak into the others, and each section's peak RSS is its own); so are several named
+sections. ``--quick`` (or
 ``quick=true``) makes every section short. A section's keys are named after it
 (``train_seeds=1,10``); a key of a section that is not run is an error.
 
@@ -27,7 +28,7 @@ from bench_sections.common import CommonKeys  # noqa: E402
 from offzero.cli import fields_of, guarded, help_text, parse, wants_help  # noqa: E402
 from offzero.config import ConfigError  # noqa: E402
 
-SECTIONS = ("envs", "search", "train", "profile", "run", "pool", "peers")
+SECTIONS = ("envs", "search", "train", "profile", "run", "evals", "pool", "peers")
 MODULES = {name: importlib.import_module(f"bench_sections.{name}") for name in SECTIONS}
 
 

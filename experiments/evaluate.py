@@ -20,7 +20,7 @@ import sys
 from dataclasses import dataclass
 
 from offzero.cli import COMPILE_CACHE_HELP, guarded, help_text, wants_help
-from offzero.config import key
+from offzero.config import ConfigError, key
 
 
 @dataclass(frozen=True)
@@ -63,6 +63,9 @@ def _main(argv: list[str]) -> int:
     run_dir, opts, cfg, variants = open_run(argv, EvalKeys, lambda o: {
         k: getattr(o, k) for k in ("eval_episodes", "eval_noise", "opponent", "eval_second")
         if getattr(o, k) is not None})
+    if opts.same_keys and cfg.eval_lanes > 0:
+        raise ConfigError(f"same_keys=true replays the test games after a call, and {run_dir} "
+                          f"played its test games inside the calls (eval_lanes={cfg.eval_lanes})")
     import jax
     import numpy as np
 

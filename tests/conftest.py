@@ -60,3 +60,34 @@ def fail_write():
         patcher.setattr(rundir, "_write_all", write_all)
 
     return install
+
+
+@pytest.fixture
+def stopped_and_resumed(tmp_path):
+    """``stopped_and_resumed(cfg) -> (rows, stopped, resumed, run_dir)``: the ``metrics.csv``
+    rows (without ``wall_s``) of an uninterrupted run of ``cfg``, of the same run stopped by a
+    Ctrl-C after its first call, and of that run resumed (in ``run_dir``)."""
+    import csv
+
+    from offzero.experiment import run_experiment
+
+    def rows(path):
+        with open(path, newline="") as fh:
+            return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
+
+    def stop_after_first_call(p):
+        if not p.get("compiled"):
+            raise KeyboardInterrupt
+
+    def run(cfg):
+        full, killed = tmp_path / "full", tmp_path / "killed"
+        full.mkdir()
+        killed.mkdir()
+        run_experiment(cfg, full)
+        with pytest.raises(KeyboardInterrupt):
+            run_experiment(cfg, killed, progress=stop_after_first_call)
+        stopped = rows(killed / "metrics.csv")
+        run_experiment(cfg, killed, resume=True)
+        return rows(full / "metrics.csv"), stopped, rows(killed / "metrics.csv"), killed
+
+    return run

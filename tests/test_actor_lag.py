@@ -98,31 +98,12 @@ def test_lag_1_is_lag_0_and_lag_4_differs():
 
 
 @pytest.mark.slow
-def test_killed_run_with_a_lag_resumes_to_the_same_numbers(tmp_path):
+def test_killed_run_with_a_lag_resumes_to_the_same_numbers(stopped_and_resumed):
     """The acting parameters are part of the checkpoint: a run stopped after its first call
     and resumed writes the rows of an uninterrupted one (refreshes fall between checkpoints)."""
-    import csv
-
-    from offzero.experiment import run_experiment
-
     cfg = resolve(Config(env="minigrid", n=3, steps=60, eval_every=20, eval_episodes=4,
                          checkpoint_every=20, num_envs=2, buffer_size=40, batch_size=8,
                          variant="m0offv", actor_lag=7))
-
-    def rows(path):
-        with open(path, newline="") as fh:
-            return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
-
-    def stop_after_first_call(p):
-        if not p.get("compiled"):
-            raise KeyboardInterrupt
-
-    full, killed = tmp_path / "full", tmp_path / "killed"
-    full.mkdir()
-    killed.mkdir()
-    run_experiment(cfg, full)
-    with pytest.raises(KeyboardInterrupt):
-        run_experiment(cfg, killed, progress=stop_after_first_call)
-    assert len(rows(killed / "metrics.csv")) == 1
-    run_experiment(cfg, killed, resume=True)
-    assert rows(killed / "metrics.csv") == rows(full / "metrics.csv")
+    full, stopped, resumed, _ = stopped_and_resumed(cfg)
+    assert len(stopped) == 1
+    assert resumed == full

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from offzero.solved import (
+    last_counted_mean,
     last_episodes_mean,
     steps_until_solved_episodes,
     window_weights,
@@ -68,3 +69,12 @@ def test_summary_has_both_definitions():
     assert out["steps_until_solved_100_episodes"]["195"] == dict(per_seed={"0": 3000},
                                                                 across_seeds=3000)
     assert out["steps_until_solved_100_episodes"]["475"]["per_seed"] == {"0": None}
+
+
+def test_counted_windows_match_the_fixed_ones_and_skip_empty_rows():
+    """Counts of 4 each give last_episodes_mean's answers; a row of 0 games (an eval_lanes call
+    that finished none, repeating the last figures) counts for nothing."""
+    means = np.arange(30, dtype=float) * 7.0
+    np.testing.assert_allclose(last_counted_mean(means, [4] * 30), last_episodes_mean(means, 4))
+    got = last_counted_mean([10.0, 99.0, 20.0, 30.0], [6, 0, 3, 2], window=10)
+    np.testing.assert_allclose(got, [np.nan, np.nan, np.nan, (5 * 10 + 3 * 20 + 2 * 30) / 10])

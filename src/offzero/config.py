@@ -215,6 +215,11 @@ class Config:
                                choices=OPPONENTS + PLY_OPPONENTS)
     eval_second: bool = key(False, "two-player envs: also eval_episodes test games with MuZero "
                             "second", group="evaluation")
+    eval_lanes: int = key(0, "test games at a time as extra lanes of self-play's search, inside "
+                          "the training call (twice that with eval_second); each evaluation "
+                          "reports the games finished during the call (0: eval_episodes games "
+                          "after each call; docs/method.md, \"6. Test games\")", group="evaluation",
+                          ge=0, units="games")
     # Seeds, devices, checkpoints.
     seeds: int = key(1, "seeds trained at once (a vmap axis)", group="runner", ge=1)
     seed: int = key(0, "first seed; seed i uses PRNGKey(seed + i)", group="runner", ge=0)

@@ -341,7 +341,7 @@ def _host_loop(loop: _Loop, holder: list[TrainState], call: int, rows: list[dict
     state = holder.pop()
     steps_per_call = loop.trainer.moves_per_call * updates_per_move(cfg)
     save_every = max(1, round(cfg.checkpoint_every / steps_per_call))
-    evaluate = None
+    finite = None
     with deferred_interrupt() as stop:
         if loop.progress is not None and is_primary():  # training starts with the next call
             loop.progress(dict(compiled=True, compile_s=loop.compile_s))
@@ -350,10 +350,12 @@ def _host_loop(loop: _Loop, holder: list[TrainState], call: int, rows: list[dict
                 # Returns at once, the call runs meanwhile; ``state`` is donated to it.
                 new_state, call_metrics = loop.run(state)
                 state = None
-                if evaluate is None:
+                if finite is None:
                     eval_keys_of, evaluate, finite = _compile_evaluation(
                         loop.trainer, new_state, loop.keys, loop.sharding)
-                results = evaluate(new_state, eval_keys_of(loop.keys, call))
+                # eval_lanes: the call's metrics hold the test games' results already
+                results = ({} if evaluate is None
+                           else evaluate(new_state, eval_keys_of(loop.keys, call)))
                 host = to_host(dict(call_metrics, **results, _ok=finite(new_state.params),
                                     _train_step=new_state.train_step,
                                     _env_steps=new_state.env_steps))
@@ -387,9 +389,16 @@ def _report(loop: _Loop, host: dict, new_rows: list[dict]) -> None:
         loop.progress(dict(
             train_step=int(np.min(host["_train_step"])),
             env_steps=int(np.sum(host["_env_steps"])),
-            eval_return=float(np.mean([r["eval_return"] for r in new_rows])),
+            eval_return=_finite_mean([r["eval_return"] for r in new_rows]),
             wall_s=time.perf_counter() - loop.start, compile_s=loop.compile_s,
         ))
+
+
+def _finite_mean(values: list[float]) -> float:
+    """The mean of the finite values (NaN if none): an ``eval_lanes`` row is NaN until one of
+    its lanes has finished a test game."""
+    finite = [v for v in values if math.isfinite(v)]
+    return float(np.mean(finite)) if finite else math.nan
 
 
 def per_entry(fn: Callable, sharding: jax.sharding.NamedSharding | None, **jit_kwargs) -> Callable:
@@ -452,9 +461,11 @@ def evaluation_keys(keys: jax.Array, call: jax.Array | int) -> jax.Array:
 
 
 def _compile_evaluation(trainer, state, keys, sharding=None):
-    """The programs each call runs after training: evaluation keys, test games, finite check."""
+    """The programs each call runs after training: evaluation keys, test games (none with
+    ``eval_lanes``), finite check."""
     eval_keys_of = jax.jit(evaluation_keys).lower(keys, 0).compile()
-    evaluate = per_entry(trainer.evaluate, sharding).lower(state, eval_keys_of(keys, 0)).compile()
+    evaluate = None if trainer.lanes else per_entry(trainer.evaluate, sharding).lower(
+        state, eval_keys_of(keys, 0)).compile()
     finite = jax.jit(jax.vmap(_all_finite)).lower(state.params).compile()
     release_memory()
     return eval_keys_of, evaluate, finite
@@ -614,7 +625,8 @@ def _summarise_variant(cfg: Config, rows: list[dict]) -> dict:
     seeds = sorted({r["seed"] for r in rows})
     by_seed = {s: [r for r in rows if r["seed"] == s] for s in seeds}
     final = [by_seed[s][-1]["eval_return"] for s in seeds]
-    best = [max(r["eval_return"] for r in by_seed[s]) for s in seeds]
+    best = [max((r["eval_return"] for r in by_seed[s] if math.isfinite(r["eval_return"])),
+                default=math.nan) for s in seeds]
     out = dict(
         seeds=seeds,
         final_return=dict(per_seed=final, mean=float(np.mean(final)), std=float(np.std(final))),

@@ -15,6 +15,11 @@ Steps 1 and 3 use the state's acting parameters (``TrainState.params_for_acting`
 ones, or with ``actor_lag > 0`` a copy refreshed every ``actor_lag`` updates, as an asynchronous
 actor's would be (:func:`offzero.train.make_actor_refresh`).
 
+With ``eval_lanes > 0`` the move also moves the test games (:class:`offzero.testgames.TestLanes`):
+their states join self-play's in one search batch when both search alike (the current
+parameters and root noise: ``actor_lag=0`` and ``eval_noise``, the defaults), else they get a
+search of their own in the same move; only self-play's lanes build targets or reach the buffer.
+
 Everything is pure and written for one seed; the trainer vmaps it over seeds.
 """
 
@@ -35,6 +40,7 @@ from offzero.policies import SearchPolicy
 from offzero.schedules import temperature_at
 from offzero.search import make_recurrent_fn, make_root_fn, root_value
 from offzero.state import TrainState
+from offzero.testgames import make_lanes_step
 
 
 def offpolicy_enabled(cfg: Config) -> bool:
@@ -90,6 +96,40 @@ def make_simulated_targets(cfg: Config, env: Any, net: Network, policy: SearchPo
     return targets
 
 
+def make_search_step(cfg: Config, env: Any, policy: SearchPolicy) -> Callable:
+    """``search(ts, key) -> (self-play's search output [E], its parameters, test lanes)``: the
+    search at self-play's states and, with ``eval_lanes``, the test lanes moved one step (one
+    search batch of E + T states where both search alike, else two searches)."""
+    E = cfg.num_envs
+    if cfg.eval_lanes == 0:
+        def search(ts: TrainState, key):
+            state, params = ts.env_state, ts.params_for_acting()
+            return policy.search(params, key, state.observation, state.legal_action_mask,
+                                 True), params, None
+        return search
+
+    lanes_step = make_lanes_step(cfg, env, policy)
+    shared = cfg.actor_lag == 0 and cfg.eval_noise
+    head = lambda tree, lo, hi: jax.tree.map(lambda x: x[lo:hi], tree)
+
+    def search(ts: TrainState, key):
+        # Self-play's search key is the one it has without lanes; the lanes' keys are their own.
+        k_test, k_lanes = jax.random.split(jax.random.fold_in(key, 1))
+        state, params, test = ts.env_state, ts.params_for_acting(), ts.test.env_state
+        if shared:
+            obs = jnp.concatenate([state.observation, test.observation])
+            legal = jnp.concatenate([state.legal_action_mask, test.legal_action_mask])
+            out = policy.search(params, key, obs, legal, True)
+            out, out_test = head(out, 0, E), head(out, E, None)
+        else:  # searched apart, self-play's numbers are those of a run without lanes
+            out = policy.search(params, key, state.observation, state.legal_action_mask, True)
+            out_test = policy.search(ts.params, k_test, test.observation,
+                                     test.legal_action_mask, cfg.eval_noise)
+        return out, params, lanes_step(ts.test, out_test, k_lanes)
+
+    return search
+
+
 def make_self_play(cfg: Config, env: Any, net: Network, policy: SearchPolicy) -> Callable:
     """``move(ts: TrainState, key) -> (TrainState, path statistics)``: one lock-step move of the
     seed's ``cfg.num_envs`` games (module docstring). The statistics are empty when the
@@ -97,14 +137,15 @@ def make_self_play(cfg: Config, env: Any, net: Network, policy: SearchPolicy) ->
     E, two_player = cfg.num_envs, env.num_players == 2
     simulated = (make_simulated_targets(cfg, env, net, policy, two_player)
                  if offpolicy_enabled(cfg) else None)
+    search = make_search_step(cfg, env, policy)
     v_reset, v_step = jax.vmap(env.reset), jax.vmap(env.step)
     finish = dict(td_steps=cfg.td_steps, discount=cfg.discount, two_player=two_player,
                   per_alpha=cfg.per_alpha)
 
     def move(ts: TrainState, key):
         k_search, k_act, k_reset, k_sim = jax.random.split(key, 4)
-        state, params = ts.env_state, ts.params_for_acting()
-        out = policy.search(params, k_search, state.observation, state.legal_action_mask, True)
+        state = ts.env_state
+        out, params, lanes = search(ts, k_search)
         action = policy.act(k_act, out, temperature_at(cfg, ts.train_step))
         nxt = v_step(state, action)
         # The clone starts from s_t, before the real action (docs/decisions.md,
@@ -126,6 +167,8 @@ def make_self_play(cfg: Config, env: Any, net: Network, policy: SearchPolicy) ->
         buf, new_slots = replay.allocate(buf, done)
         ts = ts.replace(buffer=buf, env_state=env_state,
                         slots=jnp.where(done, new_slots, ts.slots), env_steps=ts.env_steps + E)
+        if lanes is not None:
+            ts = ts.replace(test=lanes)
         return ts, stats
 
     return move

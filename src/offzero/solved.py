@@ -9,6 +9,10 @@ evaluation means weighted by their episode counts: exact when ``e`` divides 100 
 only the episodes of it that fall among the last 100 (its mean stands for them), and when
 ``e >= 100`` it is the last evaluation's mean alone. Before 100 test episodes exist (the first
 24 evaluations on Cartpole) there is no such mean, and a seed is not solved there.
+
+With ``eval_lanes`` an evaluation's count is its own (the ``eval_games`` column: the test games
+that finished during that call, 0 for a row that repeats the last figures), and the window
+walks back over those counts the same way (:func:`last_counted_mean`).
 """
 
 from __future__ import annotations
@@ -45,6 +49,25 @@ def last_episodes_mean(eval_means, episodes: int, window: int = WINDOW_EPISODES)
     return out
 
 
+def last_counted_mean(eval_means, counts, window: int = WINDOW_EPISODES) -> np.ndarray:
+    """:func:`last_episodes_mean` when evaluation ``t`` stands for ``counts[t]`` episodes (any
+    number, 0 included): after each evaluation, the mean of the last ``window`` episodes, the
+    oldest evaluation in it counted for the episodes of it inside the window; NaN while fewer
+    than ``window`` have been played."""
+    x, c = np.asarray(eval_means, float), np.asarray(counts, float)
+    out = np.full(len(x), np.nan)
+    for t in range(len(x)):
+        need, total = float(window), 0.0
+        for j in range(t, -1, -1):
+            take = min(c[j], need)
+            if take > 0:
+                total, need = total + take * x[j], need - take
+            if need == 0:
+                out[t] = total / window
+                break
+    return out
+
+
 def first_step(steps, values, threshold: float) -> int | None:
     """The train step of the first entry of ``values`` that is >= ``threshold`` (NaN never is)."""
     hit = np.nonzero(np.nan_to_num(np.asarray(values, float), nan=-np.inf) >= threshold)[0]
@@ -58,7 +81,10 @@ def solved_over_episodes(series: list[list[dict]], threshold: float, episodes: i
     after which the mean of the last ``window`` test episodes is >= ``threshold``, and the
     mean train step of the first evaluation index at which the mean over the series of that
     figure is (the last ``window`` episodes of every series together). ``None``: never."""
-    means = [last_episodes_mean([r["eval_return"] for r in e], episodes, window) for e in series]
+    means = [last_counted_mean([r["eval_return"] for r in e], [r["eval_games"] for r in e], window)
+             if e and "eval_games" in e[0]  # an eval_lanes run: each row has its own count
+             else last_episodes_mean([r["eval_return"] for r in e], episodes, window)
+             for e in series]
     per = [first_step([r["train_step"] for r in e], m, threshold)
            for e, m in zip(series, means, strict=True)]
     if not series:

@@ -50,3 +50,25 @@ class ActorTrainState(TrainState):
 
     def params_for_acting(self) -> Any:
         return self.acting_params
+
+
+@struct.dataclass
+class LanesTrainState(TrainState):
+    """The state of a run with ``eval_lanes``: ``test`` holds the test games that play beside
+    self-play (:class:`offzero.testgames.TestLanes`). A subclass for the reason
+    :class:`ActorTrainState` is one."""
+
+    test: Any
+
+
+@struct.dataclass
+class ActorLanesTrainState(ActorTrainState):
+    """``actor_lag > 0`` and ``eval_lanes``: both extra fields."""
+
+    test: Any
+
+
+def state_class(actor_lag: bool, lanes: bool) -> type[TrainState]:
+    """The TrainState (sub)class with the fields these keys need and no others."""
+    return {(False, False): TrainState, (True, False): ActorTrainState,
+            (False, True): LanesTrainState, (True, True): ActorLanesTrainState}[actor_lag, lanes]

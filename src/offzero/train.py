@@ -14,7 +14,9 @@ followed by ``train_ratio * num_envs`` train steps (:mod:`offzero.learner`), so 
 train steps to env steps is fixed; test games are :mod:`offzero.testgames`, the schedules
 :mod:`offzero.schedules` and the search :mod:`offzero.policies`. Self-play acts with the current
 parameters, or with ``actor_lag > 0`` with a copy refreshed every ``actor_lag`` updates
-(:func:`make_actor_refresh`); test games always use the current ones.
+(:func:`make_actor_refresh`); test games always use the current ones. With ``eval_lanes`` the
+test games play inside the moves (``Trainer.lanes``): ``run``'s metrics then hold the
+evaluation, and ``evaluate`` is only for scoring a state on its own (``experiments/evaluate.py``).
 """
 
 from __future__ import annotations
@@ -33,8 +35,8 @@ from offzero.offpolicy import OffPolicyTargets
 from offzero.policies import PolicyFactory, SearchPolicy, make_policy
 from offzero.schedules import decay_mask, lr_schedule, temperature_at, weights_at
 from offzero.selfplay import make_self_play, offpolicy_enabled
-from offzero.state import ActorTrainState, TrainState
-from offzero.testgames import make_evaluate, make_test_move
+from offzero.state import TrainState, state_class
+from offzero.testgames import close_evaluation, init_lanes, make_evaluate, make_test_move
 
 __all__ = [
     "TrainState", "Trainer", "decay_mask", "env_from_config", "lr_schedule", "make_network",
@@ -58,6 +60,7 @@ class Trainer(NamedTuple):
     num_calls: int
     self_play: Callable  # (TrainState, key) -> (TrainState, path statistics): one move, no update
     train_step: Callable  # (TrainState, key) -> (TrainState, (metrics, did_update)): one update
+    lanes: bool = False  # eval_lanes: run's metrics hold the test games' results
 
 
 def env_from_config(cfg: Config) -> Any:
@@ -69,8 +72,10 @@ def env_from_config(cfg: Config) -> Any:
 
 def make_init(cfg: Config, env: Any, net: Network, tx, uses_offpolicy: bool) -> Callable:
     """``init(key, weights [4] | None, decay [4] | None) -> TrainState``: fresh parameters, an
-    empty buffer with a slot for each of the ``num_envs`` games, and the games' first states."""
+    empty buffer with a slot for each of the ``num_envs`` games, the games' first states (and
+    with ``eval_lanes`` the test lanes' first games)."""
     E = cfg.num_envs
+    cls = state_class(cfg.actor_lag > 0, cfg.eval_lanes > 0)
 
     def init(key, weights=None, decay=None):
         k_net, k_env, key = jax.random.split(key, 3)
@@ -91,8 +96,10 @@ def make_init(cfg: Config, env: Any, net: Network, tx, uses_offpolicy: bool) -> 
             weights=jnp.asarray(weights, jnp.float32), decay=jnp.asarray(decay, jnp.float32),
         )
         if cfg.actor_lag > 0:  # self-play's own copy, refreshed by make_actor_refresh
-            return ActorTrainState(**fields, acting_params=params)
-        return TrainState(**fields)
+            fields.update(acting_params=params)
+        if cfg.eval_lanes > 0:  # on a key of its own: the other fields are as without the key
+            fields.update(test=init_lanes(cfg, env, jax.random.fold_in(k_env, 1)))
+        return cls(**fields)
 
     return init
 
@@ -123,9 +130,12 @@ def make_actor_refresh(cfg: Config, train_step: Callable) -> Callable:
     return step
 
 
-def make_run(cfg: Config, self_play: Callable, train_step: Callable, moves_per_call: int):
+def make_run(cfg: Config, self_play: Callable, train_step: Callable, moves_per_call: int,
+             env: Any = None):
     """``run(ts) -> (ts, metrics)``: ``moves_per_call`` moves, each a self-play move then
-    ``updates_per_move`` train steps; metrics are means over the updates that happened."""
+    ``updates_per_move`` train steps; metrics are means over the updates that happened, and
+    with ``eval_lanes`` the test games finished during the call
+    (:func:`offzero.testgames.close_evaluation`)."""
     upm = updates_per_move(cfg)
 
     def move(ts: TrainState, _):
@@ -140,7 +150,11 @@ def make_run(cfg: Config, self_play: Callable, train_step: Callable, moves_per_c
         ts, (metrics, play_stats, did) = jax.lax.scan(move, ts, None, length=moves_per_call)
         n = jnp.maximum(jnp.sum(did), 1)
         metrics = jax.tree.map(lambda m: jnp.sum(m * did) / n, metrics)
-        return ts, dict(metrics, **jax.tree.map(jnp.mean, play_stats))
+        metrics = dict(metrics, **jax.tree.map(jnp.mean, play_stats))
+        if cfg.eval_lanes > 0:
+            lanes, results = close_evaluation(cfg, env, ts.test)
+            ts, metrics = ts.replace(test=lanes), dict(metrics, **results)
+        return ts, metrics
 
     return run
 
@@ -160,7 +174,7 @@ def make_train(cfg: Config, env: Any = None, policy: PolicyFactory | None = None
     init = make_init(cfg, env, net, tx, uses_offpolicy)
     learner = make_actor_refresh(cfg, make_learner(cfg, env, net, tx, uses_offpolicy))
     self_play = make_self_play(cfg, env, net, search)
-    run = make_run(cfg, self_play, learner, moves_per_call)
+    run = make_run(cfg, self_play, learner, moves_per_call, env)
     test_move = make_test_move(cfg, env, search)
     evaluate = make_evaluate(cfg, env, test_move)
     # Training waits for the first finished game, so allow for one longest game of warm-up.
@@ -171,11 +185,11 @@ def make_train(cfg: Config, env: Any = None, policy: PolicyFactory | None = None
 
         def call(ts, eval_key):
             ts, metrics = run(ts)
-            results = evaluate(ts, eval_key)
+            results = {} if cfg.eval_lanes > 0 else evaluate(ts, eval_key)
             return ts, dict(metrics, **results, train_step=ts.train_step, env_steps=ts.env_steps)
 
         eval_keys = jax.random.split(jax.random.fold_in(key, 1), num_calls)
         return jax.lax.scan(call, ts, eval_keys)
 
     return Trainer(cfg, env, net, search, init, run, evaluate, test_move, train, moves_per_call,
-                   num_calls, self_play, learner)
+                   num_calls, self_play, learner, cfg.eval_lanes > 0)
