@@ -59,7 +59,7 @@ def test_lanes_searched_apart_leave_training_as_it_was():
 def test_lanes_do_not_depend_on_the_number_of_evaluation_points():
     """The lanes move with the moves, not with the host calls: 12 moves as 12 calls of one move
     or as 2 calls of 6 end in the same state and finish the same test games."""
-    base = resolve(Config(**TINY, eval_lanes=4))
+    base = resolve(Config(**TINY, eval_noise=False, eval_lanes=3))  # a program compiled above
     _, many, m_many = _calls(base, 12)
     _, few, m_few = _calls(dataclasses.replace(base, eval_every=12), 2)
     _same(many.replace(test=None), few.replace(test=None))
