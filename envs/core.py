@@ -146,6 +146,16 @@ def finish_step(env: Env, state: State, action: jax.Array, new: State) -> State:
     )
 
 
+def restart_finished(env: Env, key: jax.Array, done: jax.Array, state: State) -> State:
+    """The batch ``state [n]`` with each game where ``done [n]`` replaced by a fresh one
+    (``env.reset`` on ``jax.random.split(key, n)``): how self-play and the test lanes start a new
+    game in the slot of a finished one."""
+    n = done.shape[0]
+    fresh = jax.vmap(env.reset)(jax.random.split(key, n))
+    return jax.tree.map(
+        lambda f, s: jnp.where(done.reshape((n,) + (1,) * (s.ndim - 1)), f, s), fresh, state)
+
+
 class AutoReset:
     """Wraps an env so that stepping a finished state starts a new episode.
 

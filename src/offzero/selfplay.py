@@ -34,6 +34,7 @@ import mctx
 
 from offzero import offpolicy, replay
 from offzero.config import Config, base_weights
+from offzero.envs.core import restart_finished
 from offzero.greedy_path import extend_greedy_path, greedy_path
 from offzero.networks import Network
 from offzero.policies import SearchPolicy
@@ -138,7 +139,7 @@ def make_self_play(cfg: Config, env: Any, net: Network, policy: SearchPolicy) ->
     simulated = (make_simulated_targets(cfg, env, net, policy, two_player)
                  if offpolicy_enabled(cfg) else None)
     search = make_search_step(cfg, env, policy)
-    v_reset, v_step = jax.vmap(env.reset), jax.vmap(env.step)
+    v_step = jax.vmap(env.step)
     finish = dict(td_steps=cfg.td_steps, discount=cfg.discount, two_player=two_player,
                   per_alpha=cfg.per_alpha)
 
@@ -161,9 +162,7 @@ def make_self_play(cfg: Config, env: Any, net: Network, policy: SearchPolicy) ->
         done = nxt.done
         buf = replay.finish(buf, ts.slots, nxt.step_count, nxt.observation, nxt.current_player,
                             nxt.legal_action_mask, done, **finish)
-        fresh = v_reset(jax.random.split(k_reset, E))
-        env_state = jax.tree.map(
-            lambda f, s: jnp.where(done.reshape((E,) + (1,) * (s.ndim - 1)), f, s), fresh, nxt)
+        env_state = restart_finished(env, k_reset, done, nxt)
         buf, new_slots = replay.allocate(buf, done)
         ts = ts.replace(buffer=buf, env_state=env_state,
                         slots=jnp.where(done, new_slots, ts.slots), env_steps=ts.env_steps + E)

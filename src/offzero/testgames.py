@@ -27,6 +27,7 @@ import mctx
 from flax import struct
 
 from offzero.config import Config
+from offzero.envs.core import restart_finished
 from offzero.envs.opponents import get_opponent
 from offzero.policies import SearchPolicy
 from offzero.state import TrainState
@@ -177,7 +178,7 @@ def make_lanes_step(cfg: Config, env: Any, policy: SearchPolicy) -> Callable:
     step, the rewards summed per side; a finished game goes into the lane's sums and a fresh
     game starts in the lane."""
     test_action = make_test_action(cfg, env, policy)
-    v_reset, v_step = jax.vmap(env.reset), jax.vmap(env.step)
+    v_step = jax.vmap(env.step)
 
     def step(lanes: TestLanes, out: mctx.PolicyOutput, key) -> TestLanes:
         k_opp, k_reset = jax.random.split(key)
@@ -192,11 +193,8 @@ def make_lanes_step(cfg: Config, env: Any, policy: SearchPolicy) -> Callable:
         new = dict(games=1.0, agent=ret_agent, opp=ret_opp, win=margin > 0, draw=margin == 0,
                    loss=margin < 0)
         sums = {k: v + jnp.where(done, new[k], 0.0) for k, v in lanes.sums.items()}
-        T = done.shape[0]
-        fresh = v_reset(jax.random.split(k_reset, T))
-        env_state = jax.tree.map(
-            lambda f, s: jnp.where(done.reshape((T,) + (1,) * (s.ndim - 1)), f, s), fresh, nxt)
-        return lanes.replace(env_state=env_state, ret_agent=jnp.where(done, 0.0, ret_agent),
+        return lanes.replace(env_state=restart_finished(env, k_reset, done, nxt),
+                             ret_agent=jnp.where(done, 0.0, ret_agent),
                              ret_opp=jnp.where(done, 0.0, ret_opp), sums=sums)
 
     return step
