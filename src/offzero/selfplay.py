@@ -102,12 +102,13 @@ def make_search_step(cfg: Config, env: Any, policy: SearchPolicy) -> Callable:
     search at self-play's states and, with ``eval_lanes``, the test lanes moved one step (one
     search batch of E + T states where both search alike, else two searches)."""
     E = cfg.num_envs
+
+    def own(ts: TrainState, key):  # self-play's search alone, with its acting parameters
+        state, params = ts.env_state, ts.params_for_acting()
+        return policy.search(params, key, state.observation, state.legal_action_mask, True), params
+
     if cfg.eval_lanes == 0:
-        def search(ts: TrainState, key):
-            state, params = ts.env_state, ts.params_for_acting()
-            return policy.search(params, key, state.observation, state.legal_action_mask,
-                                 True), params, None
-        return search
+        return lambda ts, key: (*own(ts, key), None)
 
     lanes_step = make_lanes_step(cfg, env, policy)
     shared = cfg.actor_lag == 0 and cfg.eval_noise
@@ -116,14 +117,15 @@ def make_search_step(cfg: Config, env: Any, policy: SearchPolicy) -> Callable:
     def search(ts: TrainState, key):
         # Self-play's search key is the one it has without lanes; the lanes' keys are their own.
         k_test, k_lanes = jax.random.split(jax.random.fold_in(key, 1))
-        state, params, test = ts.env_state, ts.params_for_acting(), ts.test.env_state
+        test = ts.test.env_state
         if shared:
+            state, params = ts.env_state, ts.params  # actor_lag=0: acting = current
             obs = jnp.concatenate([state.observation, test.observation])
             legal = jnp.concatenate([state.legal_action_mask, test.legal_action_mask])
             out = policy.search(params, key, obs, legal, True)
             out, out_test = head(out, 0, E), head(out, E, None)
         else:  # searched apart, self-play's numbers are those of a run without lanes
-            out = policy.search(params, key, state.observation, state.legal_action_mask, True)
+            out, params = own(ts, key)
             out_test = policy.search(ts.params, k_test, test.observation,
                                      test.legal_action_mask, cfg.eval_noise)
         return out, params, lanes_step(ts.test, out_test, k_lanes)
