@@ -241,12 +241,14 @@ def _start_up(trainer: Trainer, arrays: tuple, sharding,
     """The entries' PRNG keys (placed as the state is), the first state and the compiled
     training call, from :func:`entry_arrays`' ``arrays``.
 
-    The training loop only needs the state's shapes, so it is traced from them and compiled on a
-    second thread (XLA releases the GIL) while this one builds the state: the initial state, or
-    ``restore(abstract state)`` (a resume: the initial state is then never computed). The
-    initial state is computed once, so its program skips LLVM's costly optimisations. The call
-    takes its input state as a donation (its buffers become the output's), so a run holds one
-    copy of its state, not two.
+    The training loop only needs the state's shapes, so it is traced from them while a second
+    thread (XLA releases the GIL) compiles the initial state's program, and compiled on that
+    thread while this one restores a checkpoint (a resume: the initial state is then never
+    computed). A fresh run computes its initial state after the loop is compiled and XLA's heap
+    returned (:func:`release_memory`), so the two never share the peak. The initial state is
+    computed once, so its program skips LLVM's costly optimisations. The call takes its input
+    state as a donation (its buffers become the output's), so a run holds one copy of its
+    state, not two.
     """
     if sharding is None:
         init = jax.jit(jax.vmap(trainer.init))
@@ -257,15 +259,19 @@ def _start_up(trainer: Trainer, arrays: tuple, sharding,
     if sharding is not None:
         abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding),
                                 abstract)
-    lowered_run = per_entry(trainer.run, sharding, donate_argnums=0).lower(abstract)
     with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="compile") as pool:
-        compiling = pool.submit(lowered_run.compile)
+        if restore is None:  # its compilation overlaps the loop's tracing
+            making_state = pool.submit(init.lower(*arrays).compile, INIT_COMPILER_OPTIONS)
+        lowered_run = per_entry(trainer.run, sharding, donate_argnums=0).lower(abstract)
         if restore is None:
-            state = init.lower(*arrays).compile(INIT_COMPILER_OPTIONS)(*arrays)
-        else:
+            make_state = making_state.result()
+        compiling = pool.submit(lowered_run.compile)
+        if restore is not None:
             state = restore(abstract)
         run = compiling.result()
     release_memory()
+    if restore is None:  # built once the compiler's heap is returned: a lower peak
+        state = make_state(*arrays)
     return arrays[0], state, run
 
 
