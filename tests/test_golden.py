@@ -11,7 +11,10 @@ the same run now, as that command (run.py splits the CPU into one device per
 seed, which sets the order of XLA's reductions), and compares every column but ``wall_s``,
 exactly. The MiniGrid m0offv run (the greedy-path targets, the extension search and the cloned
 env all on) is in the default suite; one TicTacToe and one Cartpole run are slow-marked.
-Regenerate the files only for a deliberate change of behaviour, and say so in the commit.
+Regenerate the files only for a deliberate change of behaviour, and say so in the commit. The
+MiniGrid m0offv file was remade when the greedy path's policy targets came to be stored as visit
+counts, whose quotients differ from the old floats in some last bits (docs/performance.md, "Start-up
+and memory"); the other five runs came out identical.
 """
 
 import csv

@@ -3,8 +3,8 @@
 
 Every expected number below is worked out by hand in the comments. Paths are hand-built
 ``GreedyPath`` values (one unbatched path, as ``offpolicy_targets`` takes them) that follow the
-``greedy_path`` conventions: zero values at padding, uniform policies at the leaf and padding,
-``PAD_ACTION`` past the end.
+``greedy_path`` conventions: zero values at padding, no child visits (uniform policies) at the
+leaf and padding, ``PAD_ACTION`` past the end.
 """
 
 import jax
@@ -35,8 +35,9 @@ def make_path(actions, length, node_values, raw_values=None, policies=None, num_
               two_player=False) -> GreedyPath:
     """An unbatched GreedyPath with ``L = len(actions)``; ``node_values`` etc. are ``[L+1]``.
 
-    ``policies`` gives the rows of the real non-leaf nodes 0..length-1; the leaf and the
-    padding get uniform, as ``greedy_path`` makes them. Values past ``length`` must be 0.
+    ``policies`` gives the rows of the real non-leaf nodes 0..length-1, as the child visits of
+    ``SIMS`` simulations; the leaf and the padding get no visits (uniform), as ``greedy_path``
+    makes them. Values past ``length`` must be 0.
     """
     actions = np.asarray(actions, np.int32)
     L = actions.shape[0]
@@ -45,9 +46,9 @@ def make_path(actions, length, node_values, raw_values=None, policies=None, num_
     edge = np.arange(L) < length
     node_values = np.asarray(node_values, np.float32)
     raw = node_values - 0.25 if raw_values is None else np.asarray(raw_values, np.float32)
-    pol = np.full((L + 1, num_actions), 1.0 / num_actions, np.float32)
+    visits = np.zeros((L + 1, num_actions), np.int32)
     if policies is not None:
-        pol[:length] = np.asarray(policies, np.float32)
+        visits[:length] = as_visits(policies)
     assert node_values.shape == raw.shape == (L + 1,)
     return GreedyPath(
         actions=jnp.asarray(np.where(edge, actions, PAD_ACTION), jnp.int32),
@@ -58,12 +59,22 @@ def make_path(actions, length, node_values, raw_values=None, policies=None, num_
         visits=jnp.asarray(np.where(mask, L + 1 - nodes, 0), jnp.int32),
         rewards=jnp.zeros((L,), jnp.float32),  # the model's rewards: unused by offpolicy_targets
         discounts=jnp.asarray(np.where(edge, -1.0 if two_player else 1.0, 0.0), jnp.float32),
-        policies=jnp.asarray(pol),
+        child_visits=jnp.asarray(visits),
         embeddings=jnp.asarray(np.where(mask[:, None], np.stack([nodes, -nodes], 1), 0),
                                jnp.float32),
         lengths=jnp.asarray(length, jnp.int32),
         mask=jnp.asarray(mask),
     )
+
+
+SIMS = 180  # a number of simulations that turns every policy of these tests into whole visits
+
+
+def as_visits(policies):
+    """Policy rows as the child visits of ``SIMS`` simulations (they must be whole)."""
+    visits = np.asarray(policies, np.float64) * SIMS
+    np.testing.assert_allclose(visits, np.rint(visits), atol=1e-3)
+    return np.rint(visits).astype(np.int32)
 
 
 def two_way(p):
@@ -216,7 +227,7 @@ def short_cartpole_case(garbage_padding=False):
             actions=jnp.array([1, 1, 1], jnp.int32),
             node_values=jnp.array([0.4, 2.0, 7.0, 8.0]),
             raw_values=jnp.array([0.3, 1.5, 7.0, 8.0]),
-            policies=jnp.array([[0.25, 0.75], [0.5, 0.5], [0.9, 0.1], [0.2, 0.8]]),
+            child_visits=jnp.asarray(as_visits([[0.25, 0.75], [0.5, 0.5], [0.9, 0.1], [0.2, 0.8]])),
         )
     return env, state, path
 

@@ -297,3 +297,77 @@ def test_a_checkpoint_of_int32_actions_restores_into_the_narrow_buffer(tmp_path)
     call, got = Checkpoints(tmp_path).restore(narrow)
     assert call == 1 and got.actions.dtype == jnp.int8 and got.actions.tolist() == [[8] * 4] * 3
     assert got.to_play.dtype == jnp.int8 and got.to_play.tolist() == [[1] * 5] * 3
+
+
+def test_path_visits_are_stored_narrow_and_read_back_as_their_distribution():
+    from offzero.greedy_path import visit_distribution
+    from offzero.offpolicy import OffPolicyTargets
+
+    assert [replay.count_dtype(n) for n in (5, 50, 255, 256, 65_535, 65_536)] == [
+        jnp.uint8, jnp.uint8, jnp.uint8, jnp.uint16, jnp.uint16, jnp.int32]
+    extras = OffPolicyTargets.zeros(2, 3, replay.index_dtype(3), replay.count_dtype(255))
+    buf = replay.init(2, 4, (1,), 3, extras)
+    visits = jnp.array([[255, 0, 0], [3, 1, 0], [0, 0, 0]])  # a root, a node, the leaf
+    buf = buf.replace(extras=buf.extras._replace(
+        visits=buf.extras.visits.at[1, 2].set(visits.astype(jnp.uint8))))
+    assert buf.extras.visits.dtype == jnp.uint8
+    got = replay.gather_extras(buf, jnp.array([1]), jnp.array([2]))
+    assert got.visits.dtype == jnp.int32 and got.visits[0].tolist() == visits.tolist()
+    np.testing.assert_array_equal(got.policy[0], np.array(
+        [[1, 0, 0], [0.75, 0.25, 0], [1 / 3] * 3], np.float32))
+    np.testing.assert_array_equal(got.policy, visit_distribution(got.visits))
+
+
+def _float_policy_checkpoint(tmp_path, policy, layout="named"):
+    """Saves the state ``{"extras": targets}`` as checkpoints held it before the visit counts
+    (``layout``: "named", the typed targets with float policies, or "dict", the older dict of
+    ``sim_*`` fields) and returns the new layout's template of it."""
+    from offzero.checkpoint import Checkpoints, _PolicyTargets
+    from offzero.offpolicy import OffPolicyTargets
+
+    shape = policy.shape[:-1]
+    old = _PolicyTargets(actions=jnp.ones(shape, jnp.int8), reward=jnp.full(shape, 0.5),
+                         value=jnp.full(shape, 2.0), policy=jnp.asarray(policy, jnp.float32),
+                         mask=jnp.ones(shape, bool))
+    if layout == "dict":
+        old = {"sim_" + k: v for k, v in old._asdict().items()}
+    Checkpoints(tmp_path).save(3, {"extras": old})
+    like = OffPolicyTargets(actions=jnp.zeros(shape, jnp.int8), reward=jnp.zeros(shape),
+                            value=jnp.zeros(shape), visits=jnp.zeros(policy.shape, jnp.uint8),
+                            mask=jnp.zeros(shape, bool))
+    return {"extras": like}
+
+
+@pytest.mark.parametrize("layout", ["named", "dict"])
+def test_a_checkpoint_of_float_policy_targets_restores_as_visit_counts(tmp_path, layout):
+    from offzero.checkpoint import Checkpoints
+
+    rng = np.random.default_rng(0)
+    counts = rng.integers(0, 25, size=(2, 40, 3)).astype(np.float32)
+    counts[0, :4] = [[50, 0, 0], [24, 12, 12], [2, 2, 2], [6, 3, 0]]  # common factors
+    counts[1, :2] = 0  # zero rows: slots never written stay zeros
+    total = counts.sum(-1, keepdims=True)
+    # Stored as XLA computed some of them: counts * (1 / total), an ulp from counts / total.
+    stored = np.where(total > 0, counts * (np.float32(1) / np.maximum(total, 1)), 0)
+    stored[0, 4:] = np.where(total > 0, counts / np.maximum(total, 1), 0)[0, 4:]
+    like = _float_policy_checkpoint(tmp_path, stored, layout)
+    call, got = Checkpoints(tmp_path).restore(like)
+    ex = got["extras"]
+    assert call == 3 and ex.visits.dtype == jnp.uint8
+    assert ex.actions.tolist() == np.ones((2, 40), int).tolist() and bool(ex.mask.all())
+    assert ex.visits[0, :4].tolist() == [[1, 0, 0], [2, 1, 1], [1, 1, 1], [2, 1, 0]]
+    assert not np.asarray(ex.visits[1, :2]).any()
+    written = total[..., 0] > 0  # the counts in lowest terms: counts / total, up to rounding
+    exact = counts / np.maximum(total, 1)
+    np.testing.assert_allclose(np.asarray(ex.policy)[written], exact[written], rtol=2.5e-7)
+    np.testing.assert_allclose(np.asarray(ex.policy)[written], stored[written], rtol=2.5e-7)
+
+
+def test_float_policy_targets_that_are_no_visit_distribution_are_a_corrupt_checkpoint(tmp_path):
+    from offzero.checkpoint import CheckpointError, Checkpoints
+
+    policy = np.full((1, 2, 2), 0.5, np.float32)
+    policy[0, 1] = [0.3337, 0.6663]  # no fraction with a denominator below 256
+    like = _float_policy_checkpoint(tmp_path, policy)
+    with pytest.raises(CheckpointError, match="not visit distributions"):
+        Checkpoints(tmp_path).restore(like)

@@ -14,9 +14,11 @@ import shutil
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
 
 from offzero.offpolicy import OffPolicyTargets
@@ -96,12 +98,15 @@ class Checkpoints:
         try:
             state = self._restore(call, abstract)
         except Exception as err:  # orbax raises many types for corrupt/mismatched files
-            legacy = _legacy_layout(abstract)
-            try:  # checkpoints written before the off-policy targets were one typed pytree
-                if legacy is None:
-                    raise err
-                state = _from_legacy_layout(self._restore(call, legacy))
-            except Exception:
+            state = None
+            for legacy in _legacy_layouts(abstract):  # checkpoints of an older layout
+                try:
+                    state = self._restore(call, legacy)
+                except Exception:
+                    continue
+                state = _from_legacy_layout(state, abstract)
+                break
+            if state is None:
                 first = str(err).splitlines()[0] if str(err) else type(err).__name__
                 raise CheckpointError(
                     f"checkpoint {self.directory / str(call)} is corrupt or does not match this "
@@ -152,37 +157,118 @@ def _quiet_writers() -> Callable[[], None]:
 _LEGACY_PREFIX = "sim_"  # the replay extras were a dict {"sim_actions": ..., "sim_value": ...}
 
 
+class _PolicyTargets(NamedTuple):
+    """:class:`OffPolicyTargets` as checkpoints held them before the visit counts: the policy
+    targets as floats (``[..., K+1, A]`` float32, counts / sum or uniform) in ``policy``."""
+
+    actions: Any
+    reward: Any
+    value: Any
+    policy: Any
+    mask: Any
+
+
 def _is_targets(x: Any) -> bool:
     return isinstance(x, OffPolicyTargets)
 
 
-def _legacy_layout(abstract: Any) -> Any | None:
-    """``abstract`` with every :class:`OffPolicyTargets` as the older dict of ``sim_*`` fields,
-    or None when it holds none (then there is no older layout to try)."""
+def _legacy_layouts(abstract: Any) -> list[Any]:
+    """The older layouts of ``abstract`` to try, newest first: every :class:`OffPolicyTargets`
+    with float policies (:class:`_PolicyTargets`), and that as the dict of ``sim_*`` fields;
+    none when the state holds no targets."""
     found = []
 
-    def to_dict(x):
+    def floats(x):
         if not _is_targets(x):
             return x
         found.append(True)
-        return {_LEGACY_PREFIX + k: v for k, v in x._asdict().items()}
+        policy = jax.ShapeDtypeStruct(x.visits.shape, jnp.float32, sharding=x.visits.sharding)
+        return _PolicyTargets(x.actions, x.reward, x.value, policy, x.mask)
 
-    out = jax.tree.map(to_dict, abstract, is_leaf=_is_targets)
-    return out if found else None
+    with_floats = jax.tree.map(floats, abstract, is_leaf=_is_targets)
+    if not found:
+        return []
+    is_old = lambda x: isinstance(x, _PolicyTargets)  # noqa: E731
+    as_dict = jax.tree.map(
+        lambda x: {_LEGACY_PREFIX + k: v for k, v in x._asdict().items()} if is_old(x) else x,
+        with_floats, is_leaf=is_old)
+    return [with_floats, as_dict]
 
 
-def _from_legacy_layout(state: Any) -> Any:
-    """Inverse of :func:`_legacy_layout` on a restored state."""
-    fields = OffPolicyTargets._fields
-    keys = {_LEGACY_PREFIX + f for f in fields}
+def _from_legacy_layout(state: Any, abstract: Any) -> Any:
+    """Inverse of :func:`_legacy_layouts` on a restored ``state``: the float policies become
+    the visit counts that give back exactly those floats (:func:`visits_from_policy`), in the
+    dtype and sharding of ``abstract``'s."""
+    keys = {_LEGACY_PREFIX + f for f in _PolicyTargets._fields}
 
-    def is_legacy(x):
+    def is_dict(x):
         return isinstance(x, dict) and set(x) == keys
 
-    def convert(x):
-        return OffPolicyTargets(**{f: x[_LEGACY_PREFIX + f] for f in fields}) if is_legacy(x) else x
+    state = jax.tree.map(
+        lambda x: _PolicyTargets(**{f: x[_LEGACY_PREFIX + f] for f in _PolicyTargets._fields})
+        if is_dict(x) else x, state, is_leaf=is_dict)
+    is_old = lambda x: isinstance(x, _PolicyTargets)  # noqa: E731
+    olds = [x for x in jax.tree.leaves(state, is_leaf=is_old) if is_old(x)]
+    news = [x for x in jax.tree.leaves(abstract, is_leaf=_is_targets) if _is_targets(x)]
+    converted = iter([
+        OffPolicyTargets(old.actions, old.reward, old.value,
+                         _visits_like(old.policy, new.visits), old.mask)
+        for old, new in zip(olds, news, strict=True)])
+    return jax.tree.map(lambda x: next(converted) if is_old(x) else x, state, is_leaf=is_old)
 
-    return jax.tree.map(convert, state, is_leaf=is_legacy)
+
+def _visits_like(policy: jax.Array, like: jax.ShapeDtypeStruct) -> jax.Array:
+    if not policy.is_fully_addressable:
+        raise CheckpointError("a checkpoint of float policy targets is converted by one process: "
+                              "resume it once with num_processes=1")
+    visits = visits_from_policy(np.asarray(policy), like.dtype)
+    return jax.device_put(visits, like.sharding) if like.sharding is not None else visits
+
+
+def visits_from_policy(policy: np.ndarray, dtype: Any) -> np.ndarray:
+    """Visit counts ``[..., A]`` of ``dtype`` whose :func:`~offzero.greedy_path.visit_distribution`
+    is ``policy [..., A]`` up to float rounding: the float32 distributions counts / sum that
+    older checkpoints stored as the greedy path's policy targets (XLA computed some as
+    counts * (1 / sum), a unit in the last place from the quotient).
+
+    Each value's smallest denominator within ``ROUNDING`` is found by trial (two fractions with
+    denominators up to 255 differ by far more), a row's counts are its values times the least
+    common multiple of their denominators, and every row is checked to read back within
+    ``ROUNDING`` (rows of zeros, positions never written and never sampled, stay zeros); a
+    ``CheckpointError`` says when one does not. Works one leading index at a
+    time, so memory stays near one seed's buffer."""
+    most = int(np.iinfo(dtype).max)
+    out = np.zeros(policy.shape, dtype)
+    for i in range(policy.shape[0]):
+        p = np.ascontiguousarray(policy[i], np.float32)
+        values, inverse = np.unique(p, return_inverse=True)
+        den = np.zeros(values.shape, np.int64)
+        for d in range(1, most + 1):
+            todo = np.flatnonzero(den == 0)
+            if todo.size == 0:
+                break
+            u = values[todo]
+            c = np.rint(u * np.float32(d)).astype(np.float32)
+            den[todo[_close(c / np.float32(d), u)]] = d
+        rows = den[inverse.reshape(p.shape)]
+        lcm = np.lcm.reduce(np.maximum(rows, 1), axis=-1, keepdims=True)
+        counts = np.rint(p * lcm.astype(np.float32))
+        total = counts.sum(axis=-1, keepdims=True, dtype=np.float32)
+        back = np.where(total > 0, counts / np.maximum(total, 1), np.float32(1 / p.shape[-1]))
+        back = np.where((p == 0).all(axis=-1, keepdims=True), 0, back)  # slots never written
+        if (den == 0).any() or (lcm > most).any() or not _close(back, p).all():
+            raise CheckpointError(
+                "a checkpoint's float policy targets are not visit distributions of at most "
+                f"{most} visits; it is corrupt")
+        out[i] = counts.astype(dtype)
+    return out
+
+
+ROUNDING = 8 * float(np.finfo(np.float32).eps)  # relative: a few units in the last place
+
+
+def _close(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.abs(a - b) <= ROUNDING * np.maximum(np.abs(a), np.abs(b))
 
 
 def _leaves_with_path(a: Any, b: Any):

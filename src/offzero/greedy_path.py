@@ -29,7 +29,7 @@ import mctx
 
 __all__ = [
     "PAD_ACTION", "ExtendInfo", "GreedyPath", "extend_greedy_path", "greedy_path",
-    "greedy_value_targets", "no_noise_muzero_policy",
+    "greedy_value_targets", "no_noise_muzero_policy", "visit_distribution",
 ]
 
 PAD_ACTION = 0  # actions past the path's end: a valid index, so it is safe to embed or step.
@@ -37,6 +37,16 @@ RootFn = Callable[[Any, chex.PRNGKey, Any], mctx.RootFnOutput]
 # An mctx policy function: (params, rng_key, root, recurrent_fn, num_simulations=...,
 # invalid_actions=..., **kwargs) -> mctx.PolicyOutput, e.g. mctx.muzero_policy.
 PolicyFn = Callable[..., mctx.PolicyOutput]
+
+
+def visit_distribution(counts: chex.Array) -> chex.Array:
+    """``counts [..., A]`` (visit counts of a node's children, any integer or float type) as the
+    distribution counts / sum, uniform 1/A where the sum is 0 (a leaf, padding): a path's
+    policy targets (the paper's pi^k, muzero-general's ``child_visits``), so that they can be
+    stored as counts in one or two bytes and read back as the same distributions."""
+    counts = counts.astype(jnp.float32)
+    total = jnp.sum(counts, axis=-1, keepdims=True)
+    return jnp.where(total > 0, counts / jnp.maximum(total, 1), 1.0 / counts.shape[-1])
 
 
 @chex.dataclass(frozen=True)
@@ -55,8 +65,10 @@ class GreedyPath:
     rewards: ``[B, L]`` tree.children_rewards of edge s^k -> s^{k+1} (the model's predicted
       u^{k+1}); 0 past the end.
     discounts: ``[B, L]`` tree.children_discounts of that edge; 0 past the end.
-    policies: ``[B, L+1, A]`` children_visits / sum at s^k; uniform 1/A where s^k has no visited
-      child (the leaf) and at padding.
+    child_visits: ``[B, L+1, A]`` int32 tree.children_visits at s^k; 0 at padding.
+    policies (a property): ``[B, L+1, A]`` :func:`visit_distribution` of ``child_visits``,
+      children_visits / sum at s^k; uniform 1/A where s^k has no visited child (the leaf) and
+      at padding.
     embeddings: ``[B, L+1, ...]`` tree.embeddings at s^k (a pytree like the tree's); 0 at padding.
     lengths: ``[B]`` int32, the number of actions N (0..L).
     mask: ``[B, L+1]`` bool, True for nodes s^0..s^N.
@@ -70,10 +82,14 @@ class GreedyPath:
     visits: chex.Array
     rewards: chex.Array
     discounts: chex.Array
-    policies: chex.Array
+    child_visits: chex.Array
     embeddings: Any
     lengths: chex.Array
     mask: chex.Array
+
+    @property
+    def policies(self) -> chex.Array:
+        return visit_distribution(self.child_visits)
 
 
 class ExtendInfo(NamedTuple):
@@ -95,7 +111,6 @@ def _masked(x: chex.Array, mask: chex.Array) -> chex.Array:
 def _greedy_path_one(tree: mctx.Tree, max_len: int, root_action: chex.Array) -> GreedyPath:
     """`greedy_path` for one unbatched tree (fields without the B axis); ``root_action < 0``:
     the most visited root child."""
-    num_actions = tree.children_visits.shape[-1]
 
     def step(carry, _):
         node, alive = carry
@@ -118,10 +133,6 @@ def _greedy_path_one(tree: mctx.Tree, max_len: int, root_action: chex.Array) -> 
     nodes = jnp.where(mask, node_indices, 0)  # safe gather indices
     parents = nodes[:-1]
 
-    counts = tree.children_visits[nodes].astype(tree.node_values.dtype)  # [L+1, A]
-    total = jnp.sum(counts, axis=-1, keepdims=True)
-    policies = jnp.where((total > 0) & mask[:, None],
-                         counts / jnp.maximum(total, 1), 1.0 / num_actions)
     return GreedyPath(
         actions=actions.astype(jnp.int32),
         node_indices=node_indices,
@@ -131,7 +142,7 @@ def _greedy_path_one(tree: mctx.Tree, max_len: int, root_action: chex.Array) -> 
         visits=_masked(tree.node_visits[nodes], mask).astype(jnp.int32),
         rewards=_masked(tree.children_rewards[parents, actions], moved),
         discounts=_masked(tree.children_discounts[parents, actions], moved),
-        policies=policies,
+        child_visits=_masked(tree.children_visits[nodes], mask).astype(jnp.int32),
         embeddings=jax.tree.map(lambda e: _masked(e[nodes], mask), tree.embeddings),
         lengths=length,
         mask=mask,
@@ -191,7 +202,7 @@ def _splice_one(old: GreedyPath, new: GreedyPath, need: chex.Array,
         visits=pick(old.visits, new.visits, take, qn),
         rewards=pick(old.rewards, new.rewards, take_edge, qe),
         discounts=pick(old.discounts, new.discounts, take_edge, qe),
-        policies=pick(old.policies, new.policies, take, qn),
+        child_visits=pick(old.child_visits, new.child_visits, take, qn),
         embeddings=jax.tree.map(lambda o, n: pick(o, n, take, qn), old.embeddings,
                                 new.embeddings),
         lengths=lengths,

@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from offzero.greedy_path import GreedyPath, greedy_value_targets
+from offzero.greedy_path import GreedyPath, greedy_value_targets, visit_distribution
 
 
 class OffPolicyTargets(NamedTuple):
@@ -31,27 +31,38 @@ class OffPolicyTargets(NamedTuple):
              (entry 0 unused).
     reward: ``[K+1]`` u^k for k >= 1 (entry 0 unused, 0).
     value: ``[K+1]`` z^k.
-    policy: ``[K+1, A]`` visit distribution at s^k; uniform at the leaf and past the end.
+    visits: ``[K+1, A]`` int32 (stored as ``replay.count_dtype``, one byte up to 255
+            simulations), the visit counts of s^k's children; 0 at the leaf and past the end.
     mask: ``[K+1]`` bool, s^k is a real (non-absorbing) node of the path.
+    policy (a property): ``[K+1, A]`` the policy target pi^k, :func:`visit_distribution` of
+            ``visits``: the visit distribution at s^k, uniform at the leaf and past the end.
 
     This one type is what self-play computes, what the replay buffer stores per position (its
-    ``extras``, leaves ``[G, T, ...]``) and what the learner samples and unrolls.
+    ``extras``, leaves ``[G, T, ...]``) and what the learner samples and unrolls. Counts rather
+    than distributions are stored: in one byte they take a quarter of the memory of float32,
+    and they read back as the same distributions (up to the last bit of the division).
     """
 
     actions: jax.Array
     reward: jax.Array
     value: jax.Array
-    policy: jax.Array
+    visits: jax.Array
     mask: jax.Array
 
+    @property
+    def policy(self) -> jax.Array:
+        return visit_distribution(self.visits)
+
     @staticmethod
-    def zeros(num_unroll_steps: int, num_actions: int, action_dtype=jnp.int32) -> OffPolicyTargets:
+    def zeros(num_unroll_steps: int, num_actions: int, action_dtype=jnp.int32,
+              visit_dtype=jnp.int32) -> OffPolicyTargets:
         """All-zero targets of one position: the template of the replay buffer's fields (which
-        stores the actions as ``replay.index_dtype(num_actions)``)."""
+        stores the actions as ``replay.index_dtype(num_actions)`` and the visits as
+        ``replay.count_dtype(simulations)``)."""
         k1 = num_unroll_steps + 1
         return OffPolicyTargets(
             actions=jnp.zeros((k1,), action_dtype), reward=jnp.zeros((k1,), jnp.float32),
-            value=jnp.zeros((k1,), jnp.float32), policy=jnp.zeros((k1, num_actions), jnp.float32),
+            value=jnp.zeros((k1,), jnp.float32), visits=jnp.zeros((k1, num_actions), visit_dtype),
             mask=jnp.zeros((k1,), jnp.bool_))
 
 
@@ -100,7 +111,7 @@ def offpolicy_targets(
     """
     K = num_unroll_steps
     L = path.actions.shape[0]
-    num_actions = path.policies.shape[-1]
+    num_actions = path.child_visits.shape[-1]
     rewards, done = clone_rollout(env, state, path.actions, ignore_done=past_end == "continue")
     idx = jnp.arange(L)
     # Terminal node index d: the first step whose successor is terminal (L+1 if none in path).
@@ -116,13 +127,12 @@ def offpolicy_targets(
     k = jnp.arange(K + 1)
     real = k <= n_eff
     live = real & (k < terminal)  # a node with a meaningful visit distribution
-    uniform = jnp.full((K + 1, num_actions), 1.0 / num_actions)
-    policy = jnp.where(live[:, None], path.policies[: K + 1], uniform)
+    visits = jnp.where(live[:, None], path.child_visits[: K + 1], 0)  # else pi^k is uniform
     random_actions = jax.random.randint(key, (K + 1,), 0, num_actions)
     greedy = jnp.concatenate([jnp.zeros((1,), jnp.int32), path.actions[:K]])
     actions = jnp.where((k >= 1) & (k <= n_eff), greedy, random_actions).at[0].set(0)
     reward = jnp.concatenate([jnp.zeros((1,)), rewards[:K]])
     return OffPolicyTargets(
         actions=actions.astype(jnp.int32), reward=reward, value=jnp.where(real, z[: K + 1], 0.0),
-        policy=policy, mask=real,
+        visits=visits.astype(jnp.int32), mask=real,
     )

@@ -16,7 +16,8 @@ Layout (``G`` games, ``T`` = max moves, ``A`` actions), muzero-general's ``GameH
 * ``root_values [G, T]`` (from ``to_play[t]``'s view), ``policies [G, T, A]`` (visit fractions).
 * ``to_play [G, T+1]``, ``legal [G, T+1, A]``.
 * Actions and players are stored in the narrowest integer type that holds them
-  (:func:`index_dtype`: int8 up to 128 actions); readers get them back as int32.
+  (:func:`index_dtype`: int8 up to 128 actions), the extras' visit counts likewise
+  (:func:`count_dtype`); readers get them back as int32.
 * ``lengths [G]``: moves of a finished game, 0 for empty or in-progress slots.
 * ``priorities [G, T]``: position priorities, already ``|err|^alpha``, 0 past the end.
 * ``extras``: a pytree of extra per-position fields, every leaf ``[G, T, ...]`` (the trainer
@@ -81,6 +82,16 @@ def index_dtype(n: int) -> jnp.dtype:
     bytes that are not floats; one byte holds every game of the paper's."""
     for dtype in (jnp.int8, jnp.int16):
         if n <= jnp.iinfo(dtype).max + 1:
+            return jnp.dtype(dtype)
+    return jnp.dtype(jnp.int32)
+
+
+def count_dtype(most: int) -> jnp.dtype:
+    """The narrowest unsigned integer type that holds ``0 .. most``: how the buffer stores the
+    visit counts of a greedy path's nodes (``most`` = the most simulations of one search, since
+    no child is visited more often), one byte up to 255 simulations."""
+    for dtype in (jnp.uint8, jnp.uint16):
+        if most <= jnp.iinfo(dtype).max:
             return jnp.dtype(dtype)
     return jnp.dtype(jnp.int32)
 
@@ -384,10 +395,10 @@ def gather_obs(buf: ReplayBuffer, game_idx: jax.Array, pos: jax.Array) -> jax.Ar
 
 def gather_extras(buf: ReplayBuffer, game_idx: jax.Array, pos: jax.Array) -> Any:
     """The extra per-position fields at the sampled positions: ``buf.extras`` with ``[B, ...]``
-    leaves, integers (stored narrow, :func:`index_dtype`) as int32."""
+    leaves, integers (stored narrow, :func:`index_dtype`, :func:`count_dtype`) as int32."""
 
     def read(field: jax.Array) -> jax.Array:
         x = field[game_idx, pos]
-        return x.astype(jnp.int32) if jnp.issubdtype(x.dtype, jnp.signedinteger) else x
+        return x.astype(jnp.int32) if jnp.issubdtype(x.dtype, jnp.integer) else x
 
     return jax.tree.map(read, buf.extras)

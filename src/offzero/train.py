@@ -81,8 +81,10 @@ def make_init(cfg: Config, env: Any, net: Network, tx, uses_offpolicy: bool) -> 
         k_net, k_env, key = jax.random.split(key, 3)
         dummy_obs = jnp.zeros((1, *env.observation_shape), jnp.float32)
         params = net.init(k_net, dummy_obs, jnp.zeros((1,), jnp.int32))
+        most = max(cfg.num_simulations, cfg.extension_simulations)  # visits of one child
         extras = (OffPolicyTargets.zeros(cfg.num_unroll_steps, env.num_actions,
-                                         replay.index_dtype(env.num_actions))
+                                         replay.index_dtype(env.num_actions),
+                                         replay.count_dtype(most))
                   if uses_offpolicy else None)
         buffer = replay.init(cfg.buffer_size, env.max_episode_steps, env.observation_shape,
                              env.num_actions, extras)
