@@ -37,7 +37,10 @@ Quick: MiniGrid 6x6 muzero, 1 seed, calls of 50 train steps, 2 timed calls.
 
 from __future__ import annotations
 
+import functools
+import importlib
 import math
+import os
 import statistics
 import time
 from dataclasses import dataclass
@@ -111,14 +114,36 @@ def _conv_flops(eqn) -> float:
     return per_output * math.prod(eqn.outvars[0].aval.shape)
 
 
+PACKAGES = {"offzero": "offzero", "envs": "offzero.envs", "mctx": "mctx", "optax": "optax",
+            "flax": "flax"}  # the name a frame is credited to: the module whose folder holds it
+
+
+@functools.cache
+def _package_folders() -> list[tuple[str, str]]:
+    """``(folder, name)`` of each of :data:`PACKAGES`, the innermost folders first."""
+    folders = [(os.path.dirname(os.path.realpath(importlib.import_module(m).__file__)), name)
+               for name, m in PACKAGES.items()]
+    return sorted(folders, key=lambda f: -len(f[0]))
+
+
+@functools.cache
+def _package_of(file_name: str) -> str | None:
+    path = os.path.realpath(file_name)
+    for folder, name in _package_folders():
+        if path.startswith(folder + os.sep):
+            return name
+    return None
+
+
 def _where(eqn) -> str:
-    """``package/file.py:function`` of the innermost offzero or mctx frame that made ``eqn``."""
+    """``package/file.py:function`` of the innermost offzero or mctx frame that made ``eqn``:
+    a frame belongs to a package when its file is in the package's folder (not merely below a
+    folder of that name: a checkout named offzero holds the tests and the virtual environment)."""
     traceback = getattr(eqn.source_info, "traceback", None)
     for frame in traceback.frames if traceback is not None else ():  # innermost first
-        parts = frame.file_name.replace("\\", "/").split("/")
-        for package in ("offzero", "mctx", "envs", "optax", "flax"):
-            if package in parts[:-1]:
-                return f"{package}/{parts[-1]}:{frame.function_name}"
+        package = _package_of(frame.file_name)
+        if package is not None:
+            return f"{package}/{os.path.basename(frame.file_name)}:{frame.function_name}"
     return NO_SOURCE
 
 
