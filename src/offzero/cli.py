@@ -45,7 +45,8 @@ from offzero.config import (
 # The keys every training script (run.py, sweep.py) takes beside Config's.
 COMPILE_CACHE_HELP = ("JAX's persistent compilation cache: a directory, or off; unset: "
                       "$OFFZERO_COMPILE_CACHE, else ~/.cache/offzero/jax (a repeated command "
-                      "loads its programs instead of compiling them)")
+                      "loads its programs instead of compiling them, and a one-device run its "
+                      "traced training call, offzero.tracecache)")
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from offzero import tblog
+from offzero import tblog, tracecache
 from offzero.checkpoint import CheckpointError, Checkpoints
 from offzero.config import (
     FALLBACKS,
@@ -196,7 +196,8 @@ def run_experiment(
     try:
         call, rows = _starting_point(cfg, out_dir, checkpoints, len(runs), resume)
         restore = (lambda like: _restore(checkpoints, like, sharding)) if resume else None
-        keys, state, run = _start_up(trainer, entry_arrays(runs), sharding, restore)
+        keys, state, run = _start_up(trainer, entry_arrays(runs), sharding, restore,
+                                     trace_cache=True)
         loop = _Loop(cfg, trainer, runs, keys, sharding, run, checkpoints, progress, start,
                      time.perf_counter() - start)
         # Only process 0 writes files; the others run the same calls (see offzero.distributed).
@@ -236,8 +237,8 @@ def _open_logs(cfg: Config, out_dir: Path, rows: list[dict]):
         raise
 
 
-def _start_up(trainer: Trainer, arrays: tuple, sharding,
-              restore: Callable | None = None) -> tuple[jax.Array, TrainState, Callable]:
+def _start_up(trainer: Trainer, arrays: tuple, sharding, restore: Callable | None = None,
+              trace_cache: bool = False) -> tuple[jax.Array, TrainState, Callable]:
     """The entries' PRNG keys (placed as the state is), the first state and the compiled
     training call, from :func:`entry_arrays`' ``arrays``.
 
@@ -248,7 +249,8 @@ def _start_up(trainer: Trainer, arrays: tuple, sharding,
     returned (:func:`release_memory`), so the two never share the peak. The initial state is
     computed once, so its program skips LLVM's costly optimisations. The call takes its input
     state as a donation (its buffers become the output's), so a run holds one copy of its
-    state, not two.
+    state, not two. ``trace_cache`` (a trainer made from its config alone): an unsharded call
+    is traced once and kept (:mod:`offzero.tracecache`), so a repeated command skips tracing.
     """
     if sharding is None:
         init = jax.jit(jax.vmap(trainer.init))
@@ -262,13 +264,19 @@ def _start_up(trainer: Trainer, arrays: tuple, sharding,
     with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="compile") as pool:
         if restore is None:  # its compilation overlaps the loop's tracing
             making_state = pool.submit(init.lower(*arrays).compile, INIT_COMPILER_OPTIONS)
-        lowered_run = per_entry(trainer.run, sharding, donate_argnums=0).lower(abstract)
+        if trace_cache and sharding is None and tracecache.usable():
+            lowered_run, adapt = tracecache.lowered_call(
+                per_entry(trainer.run, None), abstract,
+                tracecache.key(config_to_dict(trainer.config), abstract))
+        else:
+            lowered_run = per_entry(trainer.run, sharding, donate_argnums=0).lower(abstract)
+            adapt = lambda compiled: compiled  # noqa: E731
         if restore is None:
             make_state = making_state.result()
         compiling = pool.submit(lowered_run.compile)
         if restore is not None:
             state = restore(abstract)
-        run = compiling.result()
+        run = adapt(compiling.result())
     release_memory()
     if restore is None:  # built once the compiler's heap is returned: a lower peak
         state = make_state(*arrays)

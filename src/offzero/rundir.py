@@ -105,15 +105,15 @@ def _write_all(fd: int, data: bytes) -> None:
         view = view[os.write(fd, view):]
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Writes ``text`` to ``path`` through a temporary file renamed over it: a kill leaves the
+def write_atomic(path: Path, text: str | bytes) -> None:
+    """Writes ``text`` (or bytes) to ``path`` through a temporary file renamed over it: a kill leaves the
     old file or the new one, and a failed write (``WriteError``) leaves the old one."""
     path = Path(path)
     tmp = _tmp_path(path)
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         try:
-            _write_all(fd, text.encode())
+            _write_all(fd, text.encode() if isinstance(text, str) else text)
         finally:
             os.close(fd)
         os.replace(tmp, path)
