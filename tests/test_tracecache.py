@@ -72,3 +72,16 @@ def test_a_file_that_does_not_read_is_traced_again_and_replaced(tmp_path, monkey
     assert out["a"].tolist() == [0.0, 2.0, 4.0] and float(metrics["total"]) == 3.0
     assert bad.read_bytes() != b"not an exported program"
     jax.export.deserialize(bytearray(bad.read_bytes()))  # now a file that reads
+
+
+def test_a_file_of_another_state_is_traced_again_and_replaced(tmp_path, monkeypatch):
+    monkeypatch.setattr(tracecache, "cache_directory", lambda: tmp_path)
+    fn = jax.jit(lambda s: (dict(a=s["a"] + 1), {"total": s["a"].sum()}))
+    small = {"a": jax.ShapeDtypeStruct((2,), jnp.float32)}
+    big = {"a": jax.ShapeDtypeStruct((5,), jnp.float32)}
+    tracecache.lowered_call(fn, small, "k")  # writes k.bin for [2]
+    lowered, adapt = tracecache.lowered_call(fn, big, "k")  # a stale file under the same key
+    out, metrics = adapt(lowered.compile())({"a": jnp.zeros(5)})
+    assert out["a"].tolist() == [1.0] * 5 and float(metrics["total"]) == 0.0
+    exported = jax.export.deserialize(bytearray((tmp_path / "k.bin").read_bytes()))
+    assert exported.in_avals[0].shape == (5,)

@@ -8,10 +8,13 @@ read back by the next command with the same key, which then only compiles it (a 
 compilation cache). The exported program is the one the tracing gives: the numbers are the
 same with the cache, without it and with ``compile_cache=off`` (tests/test_tracecache.py).
 
-The key is everything the trace depends on: the config, the state's shapes and types, the
-source of offzero and its envs, the versions of JAX and the libraries that build the program,
-and the devices. Used for single-device, single-process runs of offzero's own and the library
-games (a sharded program carries its devices' layout); anything else traces as before.
+The key is everything the trace depends on: the config (less the keys only the host loop
+reads), the state's shapes and types, the source of offzero and its envs, the versions of JAX
+and the libraries that build the program, and the devices. Used for single-device,
+single-process runs of offzero's own and the library games (a sharded program carries its
+devices' layout); anything else traces as before. A file that does not read, or does not fit
+the state, is traced again and replaced; like the compilation cache, nothing is evicted (a
+file is about 0.25 MB).
 """
 
 from __future__ import annotations
@@ -101,24 +104,31 @@ def lowered_call(fn: Callable, abstract: Any, cache_key: str) -> tuple[Any, Call
     compiled call with ``fn``'s signature. A cache file that does not read is replaced."""
     leaves, treedef = jax.tree.flatten(abstract)
     path = cache_directory() / f"{cache_key}.bin"
-    exported = None
+    donate = tuple(range(len(leaves)))
     if path.exists():
-        try:
+        try:  # a truncated or foreign file, or one of other shapes: traced again, replaced
             exported = jax.export.deserialize(bytearray(path.read_bytes()))
-        except Exception:  # a truncated or foreign file: trace again and replace it
-            exported = None
-    if exported is None:
-        def flat(*xs):  # leaves in, (leaves, metrics) out: the state's classes need no
-            state, metrics = fn(jax.tree.unflatten(treedef, xs))  # serialisation of their own
-            return tuple(jax.tree.leaves(state)), metrics
+            lowered = jax.jit(exported.call, donate_argnums=donate).lower(*leaves)
+        except Exception:
+            lowered = None
+        if lowered is not None:
+            return lowered, _adapter(treedef)
 
-        exported = jax.export.export(jax.jit(flat))(*leaves)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            write_atomic(path, exported.serialize())
-        except (OSError, WriteError):  # a read-only cache: the run goes on, the next one traces again
-            pass
-    lowered = jax.jit(exported.call, donate_argnums=tuple(range(len(leaves)))).lower(*leaves)
+    def flat(*xs):  # leaves in, (leaves, metrics) out: the state's classes need no
+        state, metrics = fn(jax.tree.unflatten(treedef, xs))  # serialisation of their own
+        return tuple(jax.tree.leaves(state)), metrics
+
+    exported = jax.export.export(jax.jit(flat))(*leaves)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(path, exported.serialize())
+    except (OSError, WriteError):  # a read-only cache: the run goes on, the next one traces again
+        pass
+    return jax.jit(exported.call, donate_argnums=donate).lower(*leaves), _adapter(treedef)
+
+
+def _adapter(treedef) -> Callable:
+    """``adapt(compiled)``: the compiled call over leaves as a call over the state."""
 
     def adapt(compiled):
         def call(state):
@@ -127,7 +137,7 @@ def lowered_call(fn: Callable, abstract: Any, cache_key: str) -> tuple[Any, Call
 
         return call
 
-    return lowered, adapt
+    return adapt
 
 
 __all__ = ["cache_directory", "key", "lowered_call", "source_digest", "usable"]
