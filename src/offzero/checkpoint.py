@@ -172,6 +172,10 @@ def _is_targets(x: Any) -> bool:
     return isinstance(x, OffPolicyTargets)
 
 
+def _is_policy_targets(x: Any) -> bool:
+    return isinstance(x, _PolicyTargets)
+
+
 def _legacy_layouts(abstract: Any) -> list[Any]:
     """The older layouts of ``abstract`` to try, newest first: every :class:`OffPolicyTargets`
     with float policies (:class:`_PolicyTargets`), and that as the dict of ``sim_*`` fields;
@@ -188,17 +192,17 @@ def _legacy_layouts(abstract: Any) -> list[Any]:
     with_floats = jax.tree.map(floats, abstract, is_leaf=_is_targets)
     if not found:
         return []
-    is_old = lambda x: isinstance(x, _PolicyTargets)  # noqa: E731
     as_dict = jax.tree.map(
-        lambda x: {_LEGACY_PREFIX + k: v for k, v in x._asdict().items()} if is_old(x) else x,
-        with_floats, is_leaf=is_old)
+        lambda x: ({_LEGACY_PREFIX + k: v for k, v in x._asdict().items()}
+                   if _is_policy_targets(x) else x),
+        with_floats, is_leaf=_is_policy_targets)
     return [with_floats, as_dict]
 
 
 def _from_legacy_layout(state: Any, abstract: Any) -> Any:
     """Inverse of :func:`_legacy_layouts` on a restored ``state``: the float policies become
-    the visit counts that give back exactly those floats (:func:`visits_from_policy`), in the
-    dtype and sharding of ``abstract``'s."""
+    the visit counts that give back those floats up to rounding (:func:`visits_from_policy`),
+    in the dtype and sharding of ``abstract``'s."""
     keys = {_LEGACY_PREFIX + f for f in _PolicyTargets._fields}
 
     def is_dict(x):
@@ -207,14 +211,15 @@ def _from_legacy_layout(state: Any, abstract: Any) -> Any:
     state = jax.tree.map(
         lambda x: _PolicyTargets(**{f: x[_LEGACY_PREFIX + f] for f in _PolicyTargets._fields})
         if is_dict(x) else x, state, is_leaf=is_dict)
-    is_old = lambda x: isinstance(x, _PolicyTargets)  # noqa: E731
-    olds = [x for x in jax.tree.leaves(state, is_leaf=is_old) if is_old(x)]
+    olds = [x for x in jax.tree.leaves(state, is_leaf=_is_policy_targets)
+            if _is_policy_targets(x)]
     news = [x for x in jax.tree.leaves(abstract, is_leaf=_is_targets) if _is_targets(x)]
     converted = iter([
         OffPolicyTargets(old.actions, old.reward, old.value,
                          _visits_like(old.policy, new.visits), old.mask)
         for old, new in zip(olds, news, strict=True)])
-    return jax.tree.map(lambda x: next(converted) if is_old(x) else x, state, is_leaf=is_old)
+    return jax.tree.map(lambda x: next(converted) if _is_policy_targets(x) else x, state,
+                        is_leaf=_is_policy_targets)
 
 
 def _visits_like(policy: jax.Array, like: jax.ShapeDtypeStruct) -> jax.Array:

@@ -76,24 +76,26 @@ class ReplayBuffer:
         return self.rewards.shape[-1]
 
 
+def _narrowest(candidates: tuple, largest: int) -> jnp.dtype:
+    """The first of ``candidates`` (narrowest first) that holds ``0 .. largest``, else int32."""
+    for dtype in candidates:
+        if largest <= jnp.iinfo(dtype).max:
+            return jnp.dtype(dtype)
+    return jnp.dtype(jnp.int32)
+
+
 def index_dtype(n: int) -> jnp.dtype:
     """The narrowest signed integer type that holds ``0 .. n-1``: how the buffer stores actions
     (``n`` = the number of actions) and players. A buffer of int32 actions was most of the
     bytes that are not floats; one byte holds every game of the paper's."""
-    for dtype in (jnp.int8, jnp.int16):
-        if n <= jnp.iinfo(dtype).max + 1:
-            return jnp.dtype(dtype)
-    return jnp.dtype(jnp.int32)
+    return _narrowest((jnp.int8, jnp.int16), n - 1)
 
 
 def count_dtype(most: int) -> jnp.dtype:
     """The narrowest unsigned integer type that holds ``0 .. most``: how the buffer stores the
     visit counts of a greedy path's nodes (``most`` = the most simulations of one search, since
     no child is visited more often), one byte up to 255 simulations."""
-    for dtype in (jnp.uint8, jnp.uint16):
-        if most <= jnp.iinfo(dtype).max:
-            return jnp.dtype(dtype)
-    return jnp.dtype(jnp.int32)
+    return _narrowest((jnp.uint8, jnp.uint16), most)
 
 
 def init(

@@ -106,8 +106,9 @@ def _write_all(fd: int, data: bytes) -> None:
 
 
 def write_atomic(path: Path, text: str | bytes) -> None:
-    """Writes ``text`` (or bytes) to ``path`` through a temporary file renamed over it: a kill leaves the
-    old file or the new one, and a failed write (``WriteError``) leaves the old one."""
+    """Writes ``text`` (a string, or bytes as they are) to ``path`` through a temporary file
+    renamed over it: a kill leaves the old file or the new one, and a failed write
+    (``WriteError``) leaves the old one."""
     path = Path(path)
     tmp = _tmp_path(path)
     try:
