@@ -196,10 +196,10 @@ def run_experiment(
     try:
         call, rows = _starting_point(cfg, out_dir, checkpoints, len(runs), resume)
         restore = (lambda like: _restore(checkpoints, like, sharding)) if resume else None
-        keys, state, run = _start_up(trainer, entry_arrays(runs), sharding, restore,
-                                     trace_cache=True)
+        keys, state, run, compile_evaluation = _start_up(
+            trainer, entry_arrays(runs), sharding, restore, trace_cache=True)
         loop = _Loop(cfg, trainer, runs, keys, sharding, run, checkpoints, progress, start,
-                     time.perf_counter() - start)
+                     time.perf_counter() - start, compile_evaluation)
         # Only process 0 writes files; the others run the same calls (see offzero.distributed).
         metrics = _open_logs(cfg, out_dir, rows) if is_primary() else None
         # Each call is given its input state (donated), so the host loop must hold the only
@@ -251,6 +251,8 @@ def _start_up(trainer: Trainer, arrays: tuple, sharding, restore: Callable | Non
     state as a donation (its buffers become the output's), so a run holds one copy of its
     state, not two. ``trace_cache`` (a trainer made from its config alone): an unsharded call
     is traced once and kept (:mod:`offzero.tracecache`), so a repeated command skips tracing.
+    (Compiling the evaluation programs here too, beside the loop's, saved nothing: XLA's
+    compiler already uses both cores.)
     """
     if sharding is None:
         init = jax.jit(jax.vmap(trainer.init))
@@ -261,13 +263,14 @@ def _start_up(trainer: Trainer, arrays: tuple, sharding, restore: Callable | Non
     if sharding is not None:
         abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding),
                                 abstract)
+    cached = trace_cache and sharding is None and tracecache.usable()
     with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="compile") as pool:
         if restore is None:  # its compilation overlaps the loop's tracing
             making_state = pool.submit(init.lower(*arrays).compile, INIT_COMPILER_OPTIONS)
-        if trace_cache and sharding is None and tracecache.usable():
+        if cached:
             lowered_run, adapt = tracecache.lowered_call(
-                per_entry(trainer.run, None), abstract,
-                tracecache.key(config_to_dict(trainer.config), abstract))
+                per_entry(trainer.run, None), (abstract,),
+                tracecache.key(config_to_dict(trainer.config), abstract), returns_state=True)
         else:
             lowered_run = per_entry(trainer.run, sharding, donate_argnums=0).lower(abstract)
             adapt = lambda compiled: compiled  # noqa: E731
@@ -276,11 +279,12 @@ def _start_up(trainer: Trainer, arrays: tuple, sharding, restore: Callable | Non
         compiling = pool.submit(lowered_run.compile)
         if restore is not None:
             state = restore(abstract)
+        compile_evaluation = _lower_evaluation(trainer, abstract, arrays[0], sharding, cached)
         run = adapt(compiling.result())
     release_memory()
     if restore is None:  # built once the compiler's heap is returned: a lower peak
         state = make_state(*arrays)
-    return arrays[0], state, run
+    return arrays[0], state, run, compile_evaluation
 
 
 def _starting_point(cfg: Config, out_dir: Path, checkpoints: Checkpoints, entries: int,
@@ -338,6 +342,7 @@ class _Loop(NamedTuple):
     progress: Callable[[dict], None] | None
     start: float  # perf_counter at the start of run_experiment
     compile_s: float
+    compile_evaluation: Callable  # -> the programs after each call (_lower_evaluation)
 
 
 def _host_loop(loop: _Loop, holder: list[TrainState], call: int, rows: list[dict],
@@ -364,9 +369,8 @@ def _host_loop(loop: _Loop, holder: list[TrainState], call: int, rows: list[dict
                 # Returns at once, the call runs meanwhile; ``state`` is donated to it.
                 new_state, call_metrics = loop.run(state)
                 state = None
-                if finite is None:
-                    eval_keys_of, evaluate, finite = _compile_evaluation(
-                        loop.trainer, new_state, loop.keys, loop.sharding)
+                if finite is None:  # compiled while the first call trains
+                    eval_keys_of, evaluate, finite = loop.compile_evaluation()
                 # eval_lanes: the call's metrics hold the test games' results already
                 results = ({} if evaluate is None
                            else evaluate(new_state, eval_keys_of(loop.keys, call)))
@@ -474,15 +478,34 @@ def evaluation_keys(keys: jax.Array, call: jax.Array | int) -> jax.Array:
     return jax.vmap(lambda k: jax.random.fold_in(k, 10_000 + call))(keys)
 
 
-def _compile_evaluation(trainer, state, keys, sharding=None):
-    """The programs each call runs after training: evaluation keys, test games (none with
-    ``eval_lanes``), finite check."""
-    eval_keys_of = jax.jit(evaluation_keys).lower(keys, 0).compile()
-    evaluate = None if trainer.lanes else per_entry(trainer.evaluate, sharding).lower(
-        state, eval_keys_of(keys, 0)).compile()
-    finite = jax.jit(jax.vmap(_all_finite)).lower(state.params).compile()
-    release_memory()
-    return eval_keys_of, evaluate, finite
+def _lower_evaluation(trainer, state, keys, sharding=None, trace_cache=False) -> Callable:
+    """The programs each call runs after training, for a state like ``state`` (abstract or
+    not), lowered: evaluation keys, test games (none with ``eval_lanes``), finite check.
+    Returns ``compile() -> (eval_keys_of, evaluate, finite)``. ``trace_cache`` as for
+    :func:`_start_up`: the test games' traced program is kept too."""
+    keys_lowered = jax.jit(evaluation_keys).lower(keys, 0)
+    eval_keys = keys_lowered.out_info
+    if sharding is not None:
+        eval_keys = jax.ShapeDtypeStruct(eval_keys.shape, eval_keys.dtype, sharding=sharding)
+    adapt = lambda compiled: compiled  # noqa: E731
+    if trainer.lanes:
+        lowered = None
+    elif trace_cache and sharding is None and tracecache.usable():
+        args = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), (state, eval_keys))
+        lowered, adapt = tracecache.lowered_call(
+            per_entry(trainer.evaluate, None), args,
+            tracecache.key(config_to_dict(trainer.config), args, program="evaluate"))
+    else:
+        lowered = per_entry(trainer.evaluate, sharding).lower(state, eval_keys)
+    finite_lowered = jax.jit(jax.vmap(_all_finite)).lower(state.params)
+
+    def compile_all():
+        evaluate = None if lowered is None else adapt(lowered.compile())
+        programs = keys_lowered.compile(), evaluate, finite_lowered.compile()
+        release_memory()
+        return programs
+
+    return compile_all
 
 
 def release_memory() -> None:
