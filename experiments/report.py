@@ -45,6 +45,9 @@ PAPER = {
     "minigrid-6": {"muzero": (8.73, 1.20), "m0off": (0.26, 0.52), "m0gb": (0.44, 0.76),
                    "m0offv": (8.88, 1.33), "m0all": (7.40, 2.34), "decay": (9.18, 0.97)},
 }
+# Table 1, TicTacToe: the expert opponent's reward (mean ± spread) beside MuZero's.
+PAPER_OPPONENT_REWARD = {"muzero": (6.20, 4.66), "m0off": (14.50, 4.34), "m0gb": (10.55, 4.81),
+                         "m0offv": (6.03, 5.10), "m0all": (10.21, 5.25), "decay": (4.85, 4.38)}
 PAPER_STEPS_UNTIL_SOLVED = {"muzero": 4148, "m0offv": 3745, "m0all": 3348, "decay": 6648,
                             "decay_vp": 5848}
 

@@ -5,7 +5,8 @@
 # first and (eval_second) second. The network and search are muzero-general's TicTacToe setup
 # (docs/results.md, "TicTacToe: the network study"): its residual network with BatchNorm,
 # tree-wide min-max Q and its first root visits. Then each final checkpoint is scored again
-# against the expert and against perfect play (minimax), 256 games per seed and side.
+# against the expert and against perfect play (minimax), 256 games per seed and side, and
+# table.py turns those scorings into the rows of docs/results.md (<cell>-table.md).
 # Resumable: run it again to continue. Keys after RUNS_DIR go to both sweeps, e.g.
 # checkpoint_every=1000 to save more often on a resume.
 #   bash experiments/results/table1/tictactoe-resnet/run.sh [RUNS_DIR] [key=value ...]
@@ -26,5 +27,7 @@ for cell in scalar onehot; do
       out="$here/eval256-$cell-$opp.json"
   done
 done
-python experiments/report.py "$runs/scalar/tictactoe-0" --out "$here/scalar"
-python experiments/report.py "$runs/onehot/tictactoe-0" --out "$here/onehot"
+for cell in scalar onehot; do
+  python experiments/report.py "$runs/$cell/tictactoe-0" --out "$here/$cell"
+  python "$here/table.py" $cell > "$here/$cell-table.md"  # the rows of docs/results.md
+done
