@@ -238,14 +238,16 @@ def _open_logs(cfg: Config, out_dir: Path, rows: list[dict]):
 
 
 def _start_up(trainer: Trainer, arrays: tuple, sharding, restore: Callable | None = None,
-              trace_cache: bool = False) -> tuple[jax.Array, TrainState, Callable]:
-    """The entries' PRNG keys (placed as the state is), the first state and the compiled
-    training call, from :func:`entry_arrays`' ``arrays``.
+              trace_cache: bool = False) -> tuple[jax.Array, TrainState, Callable, Callable]:
+    """The entries' PRNG keys (placed as the state is), the first state, the compiled training
+    call and ``compile_evaluation`` (:func:`_lower_evaluation`), from :func:`entry_arrays`'
+    ``arrays``.
 
     The training loop only needs the state's shapes, so it is traced from them while a second
     thread (XLA releases the GIL) compiles the initial state's program, and compiled on that
     thread while this one restores a checkpoint (a resume: the initial state is then never
-    computed). A fresh run computes its initial state after the loop is compiled and XLA's heap
+    computed) and traces the evaluation programs, which the host loop compiles while the first
+    call trains. A fresh run computes its initial state after the loop is compiled and XLA's heap
     returned (:func:`release_memory`), so the two never share the peak. The initial state is
     computed once, so its program skips LLVM's costly optimisations. The call takes its input
     state as a donation (its buffers become the output's), so a run holds one copy of its
@@ -350,7 +352,7 @@ def _host_loop(loop: _Loop, holder: list[TrainState], call: int, rows: list[dict
     """Runs calls until ``cfg.steps``: each call's rows go to ``rows`` and ``metrics``, a
     checkpoint every ``checkpoint_every`` train steps and on Ctrl-C. Returns the last call and
     state. The evaluation programs are compiled while the first call trains (dispatch is
-    asynchronous), so training starts as soon as its program exists.
+    asynchronous), so training starts as soon as its own program exists.
 
     ``holder`` is a list with the first state, which this takes out, so that no caller keeps
     a reference to a state that a call is given (donated). A Ctrl-C stops after the running
