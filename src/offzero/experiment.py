@@ -483,8 +483,8 @@ def evaluation_keys(keys: jax.Array, call: jax.Array | int) -> jax.Array:
 def _lower_evaluation(trainer, state, keys, sharding=None, trace_cache=False) -> Callable:
     """The programs each call runs after training, for a state like ``state`` (abstract or
     not), lowered: evaluation keys, test games (none with ``eval_lanes``), finite check.
-    Returns ``compile() -> (eval_keys_of, evaluate, finite)``. ``trace_cache`` as for
-    :func:`_start_up`: the test games' traced program is kept too."""
+    Returns ``compile() -> (eval_keys_of, evaluate, finite)``. ``trace_cache`` (an unsharded
+    run where :func:`offzero.tracecache.usable`): the test games' traced program is kept too."""
     keys_lowered = jax.jit(evaluation_keys).lower(keys, 0)
     eval_keys = keys_lowered.out_info
     if sharding is not None:
@@ -492,7 +492,7 @@ def _lower_evaluation(trainer, state, keys, sharding=None, trace_cache=False) ->
     adapt = lambda compiled: compiled  # noqa: E731
     if trainer.lanes:
         lowered = None
-    elif trace_cache and sharding is None and tracecache.usable():
+    elif trace_cache:
         args = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), (state, eval_keys))
         lowered, adapt = tracecache.lowered_call(
             per_entry(trainer.evaluate, None), args,
