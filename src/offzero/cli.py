@@ -46,7 +46,7 @@ from offzero.config import (
 COMPILE_CACHE_HELP = ("JAX's persistent compilation cache: a directory, or off; unset: "
                       "$OFFZERO_COMPILE_CACHE, else ~/.cache/offzero/jax (a repeated command "
                       "loads its programs instead of compiling them, and a one-device run its "
-                      "traced training call, offzero.tracecache)")
+                      "traced training call and test games, offzero.tracecache)")
 
 
 @dataclass(frozen=True)
