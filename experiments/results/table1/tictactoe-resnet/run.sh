@@ -7,6 +7,9 @@
 # tree-wide min-max Q and its first root visits. Then each final checkpoint is scored again
 # against the expert and against perfect play (minimax), 256 games per seed and side, and
 # table.py turns those scorings into the rows of docs/results.md (<cell>-table.md).
+# The onehot cell trains as two programs of 30 entries, seeds 0-4 and 5-9 (seed i uses
+# PRNGKey(seed + i), the keys of one 10-seed program), about 2.6 h each on two cores, so that
+# each part fits in one sitting; the scorings, the report and the table join the parts.
 # Resumable: run it again to continue. Keys after RUNS_DIR go to both sweeps, e.g.
 # checkpoint_every=1000 to save more often on a resume.
 #   bash experiments/results/table1/tictactoe-resnet/run.sh [RUNS_DIR] [key=value ...]
@@ -16,18 +19,29 @@ runs=${1:-runs/ttt-table1}
 here=experiments/results/table1/tictactoe-resnet
 variants=muzero,m0off,m0gb,m0offv,m0all,decay
 net="network=resnet resnet_batch_norm=true qtransform=tree_minmax root_selection=muzero_general"
-for cell in scalar onehot; do
-  python experiments/sweep.py out="$runs/$cell" envs=tictactoe variants=$variants seeds=10 \
-    $net resnet_action_plane=$cell eval_second=true "${@:2}"
+# part:action plane:first seed:seeds
+parts="scalar:scalar:0:10 onehot-seeds0-4:onehot:0:5 onehot-seeds5-9:onehot:5:5"
+for part in $parts; do
+  IFS=: read -r dir plane first seeds <<< "$part"
+  python experiments/sweep.py out="$runs/$dir" envs=tictactoe variants=$variants seed=$first \
+    seeds=$seeds $net resnet_action_plane=$plane eval_second=true "${@:2}"
 done
-for cell in scalar onehot; do
+for part in $parts; do
+  dir=${part%%:*}
   for opp in expert minimax; do
-    [ -e "$here/eval256-$cell-$opp.json" ] || python experiments/evaluate.py \
-      "$runs/$cell/tictactoe-0" eval_episodes=256 eval_second=true opponent=$opp \
-      out="$here/eval256-$cell-$opp.json"
+    [ -e "$here/eval256-$dir-$opp.json" ] || python experiments/evaluate.py \
+      "$runs/$dir/tictactoe-0" eval_episodes=256 eval_second=true opponent=$opp \
+      out="$here/eval256-$dir-$opp.json"
   done
 done
+python experiments/report.py "$runs/scalar/tictactoe-0" --out "$here/scalar"
+# Each onehot part's record (config, metrics, summary) is kept beside the results, so the cell's
+# report is made from the repository, whichever sitting trained each part.
+for dir in onehot-seeds0-4 onehot-seeds5-9; do
+  mkdir -p "$here/records/$dir"
+  cp "$runs/$dir/tictactoe-0/"{config.json,metrics.csv,summary.json} "$here/records/$dir/"
+done
+python experiments/report.py "$here"/records/onehot-seeds{0-4,5-9} --out "$here/onehot"
 for cell in scalar onehot; do
-  python experiments/report.py "$runs/$cell/tictactoe-0" --out "$here/$cell"
   python "$here/table.py" $cell > "$here/$cell-table.md"  # the rows of docs/results.md
 done
