@@ -305,13 +305,15 @@ def figures(groups: dict, out: Path, band: str = "minmax", window: int = 1) -> l
 
 
 def save(fig, stem: Path) -> list[Path]:
-    """``fig`` as ``<stem>.png`` and ``<stem>.svg``, then closed."""
+    """``fig`` as ``<stem>.png`` and ``<stem>.svg``, then closed. The SVG has no date and its
+    element ids are salted by a constant, so the same runs give byte-identical files."""
     import matplotlib.pyplot as plt
 
     fig.tight_layout()
     paths = [stem.with_name(f"{stem.name}.{ext}") for ext in ("png", "svg")]
-    for path in paths:
-        fig.savefig(path, dpi=120)
+    with plt.rc_context({"svg.hashsalt": "offzero"}):
+        for path in paths:
+            fig.savefig(path, dpi=120, metadata={"Date": None} if path.suffix == ".svg" else None)
     plt.close(fig)
     return paths
 

@@ -8,8 +8,13 @@ code before the core was split into self-play, learner, test games and schedules
 
 (TicTacToe with ``network=fc``: the preset's network when the files were made.) Each test makes
 the same run now, as that command (run.py splits the CPU into one device per
-seed, which sets the order of XLA's reductions), and compares every column but ``wall_s``,
-exactly. The MiniGrid m0offv run (the greedy-path targets, the extension search and the cloned
+seed, which sets the order of XLA's reductions), and compares every column but ``wall_s``:
+what the games were (steps, returns, path lengths, the schedule) exactly, the learner's float
+statistics (the ``*loss`` columns and ``z0_gap``) within 1% relative. They were exact too on
+the CPU that made the files; XLA's code for another instruction set (AVX2 only, AMD EPYC)
+rounds the reductions differently, and over 120 steps the losses drift up to 5e-6 (MiniGrid),
+3e-7 (TicTacToe) and 3e-3 (Cartpole) relative while every game column stays identical.
+The MiniGrid m0offv run (the greedy-path targets, the extension search and the cloned
 env all on) is in the default suite; one TicTacToe and one Cartpole run are slow-marked.
 Regenerate the files only for a deliberate change of behaviour, and say so in the commit. The
 MiniGrid m0offv file was remade when the greedy path's policy targets came to be stored as visit
@@ -18,6 +23,7 @@ and memory"); the other five runs came out identical.
 """
 
 import csv
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -55,5 +61,10 @@ def test_metrics_identical_to_the_unsplit_core(tmp_path, game, variant):
     assert len(got) == len(want)
     assert list(got[0]) == list(want[0])
     for i, (a, b) in enumerate(zip(want, got, strict=True)):
-        diff = {k: (a[k], b[k]) for k in a if a[k] != b[k]}
+        diff = {k: (a[k], b[k]) for k in a if a[k] != b[k] and not
+                (_learner_statistic(k) and math.isclose(float(a[k]), float(b[k]), rel_tol=0.01))}
         assert not diff, f"row {i} (seed {a['seed']}, eval {a['eval_index']}): {diff}"
+
+
+def _learner_statistic(column: str) -> bool:
+    return column.endswith("loss") or column == "z0_gap"

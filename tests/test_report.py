@@ -102,6 +102,8 @@ def test_report_table_and_figures(tmp_path):
     again = tmp_path / "again"
     assert report.main([str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(again)]) == 0
     assert (again / "report.md").read_text() == text
+    for name in ("curves-cartpole.svg", "profile-minigrid-6.svg", "curves-minigrid-6.png"):
+        assert (again / name).read_bytes() == (out / name).read_bytes(), name
 
 
 def test_band_smoothing_and_no_paper_options(tmp_path):

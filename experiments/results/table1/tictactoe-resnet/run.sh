@@ -10,9 +10,11 @@
 # The onehot cell trains as two programs of 30 entries, seeds 0-4 and 5-9 (seed i uses
 # PRNGKey(seed + i), the keys of one 10-seed program), about 2.6 h each on two cores, so that
 # each part fits in one sitting; the scorings, the report and the table join the parts.
-# Resumable: run it again to continue. Keys after RUNS_DIR go to both sweeps, e.g.
-# checkpoint_every=1000 to save more often on a resume.
-#   bash experiments/results/table1/tictactoe-resnet/run.sh [RUNS_DIR] [key=value ...]
+# Resumable: run it again to continue. Keys after RUNS_DIR go to every sweep, e.g.
+# checkpoint_every=1000 to save more often on a resume. PARTS="onehot-seeds5-9" (names from
+# `parts` below, space-separated) trains and scores only those parts, then remakes the reports
+# and tables from what is here: the other parts' committed scorings and records.
+#   [PARTS="..."] bash experiments/results/table1/tictactoe-resnet/run.sh [RUNS_DIR] [key=value ...]
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
 runs=${1:-runs/ttt-table1}
@@ -20,7 +22,15 @@ here=experiments/results/table1/tictactoe-resnet
 variants=muzero,m0off,m0gb,m0offv,m0all,decay
 net="network=resnet resnet_batch_norm=true qtransform=tree_minmax root_selection=muzero_general"
 # part:action plane:first seed:seeds
-parts="scalar:scalar:0:10 onehot-seeds0-4:onehot:0:5 onehot-seeds5-9:onehot:5:5"
+all="scalar:scalar:0:10 onehot-seeds0-4:onehot:0:5 onehot-seeds5-9:onehot:5:5"
+names=$(for part in $all; do echo -n "${part%%:*} "; done)
+for name in ${PARTS:-}; do
+  [[ " $names" == *" $name "* ]] || { echo "error: unknown part '$name' in PARTS (parts: ${names% })" >&2; exit 2; }
+done
+parts=""
+for part in $all; do
+  if [ -z "${PARTS:-}" ] || [[ " $PARTS " == *" ${part%%:*} "* ]]; then parts="$parts $part"; fi
+done
 for part in $parts; do
   IFS=: read -r dir plane first seeds <<< "$part"
   python experiments/sweep.py out="$runs/$dir" envs=tictactoe variants=$variants seed=$first \
@@ -34,14 +44,18 @@ for part in $parts; do
       out="$here/eval256-$dir-$opp.json"
   done
 done
-python experiments/report.py "$runs/scalar/tictactoe-0" --out "$here/scalar"
 # Each onehot part's record (config, metrics, summary) is kept beside the results, so the cell's
 # report is made from the repository, whichever sitting trained each part.
-for dir in onehot-seeds0-4 onehot-seeds5-9; do
-  mkdir -p "$here/records/$dir"
-  cp "$runs/$dir/tictactoe-0/"{config.json,metrics.csv,summary.json} "$here/records/$dir/"
+for part in $parts; do
+  dir=${part%%:*}
+  if [ "$dir" = scalar ]; then
+    python experiments/report.py "$runs/scalar/tictactoe-0" --out "$here/scalar"
+  else
+    mkdir -p "$here/records/$dir"
+    cp "$runs/$dir/tictactoe-0/"{config.json,metrics.csv,summary.json} "$here/records/$dir/"
+  fi
 done
-python experiments/report.py "$here"/records/onehot-seeds{0-4,5-9} --out "$here/onehot"
+python experiments/report.py "$here"/records/onehot-seeds* --out "$here/onehot"
 for cell in scalar onehot; do
   python "$here/table.py" $cell > "$here/$cell-table.md"  # the rows of docs/results.md
 done
