@@ -8,11 +8,11 @@
 # against the expert and against perfect play (minimax), 256 games per seed and side, and
 # table.py turns those scorings into the rows of docs/results.md (<cell>-table.md).
 # The onehot cell trains as two programs of 30 entries, seeds 0-4 and 5-9 (seed i uses
-# PRNGKey(seed + i), the keys of one 10-seed program), about 2.6 h each on two cores, so that
+# PRNGKey(seed + i), the keys of one 10-seed program), 2-2.5 h each on two cores, so that
 # each part fits in one sitting; the scorings, the report and the table join the parts.
 # Resumable: run it again to continue. Keys after RUNS_DIR go to every sweep, e.g.
 # checkpoint_every=1000 to save more often on a resume. PARTS="onehot-seeds5-9" (names from
-# `parts` below, space-separated) trains and scores only those parts, then remakes the reports
+# `all` below, space-separated) trains and scores only those parts, then remakes the reports
 # and tables from what is here: the other parts' committed scorings and records.
 #   [PARTS="..."] bash experiments/results/table1/tictactoe-resnet/run.sh [RUNS_DIR] [key=value ...]
 set -euo pipefail
@@ -44,8 +44,9 @@ for part in $parts; do
       out="$here/eval256-$dir-$opp.json"
   done
 done
-# Each onehot part's record (config, metrics, summary) is kept beside the results, so the cell's
-# report is made from the repository, whichever sitting trained each part.
+# The scalar report is made from its run directory. Each onehot part's record (config, metrics,
+# summary) is kept beside the results, so the onehot report is made from the repository,
+# whichever sitting trained each part.
 for part in $parts; do
   dir=${part%%:*}
   if [ "$dir" = scalar ]; then
