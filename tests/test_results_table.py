@@ -20,7 +20,7 @@ def split(scoring: dict, lo: int, hi: int) -> dict:
     """The seeds lo..hi-1 of a committed scoring, as evaluate.py writes a part."""
     variants = {}
     for name, figures in scoring["variants"].items():
-        variants[name] = {fig: (hi - lo if fig == "seeds" else
+        variants[name] = {fig: (v[lo:hi] if fig == "seeds" else
                                 {"per_seed": v["per_seed"][lo:hi], "mean": 0.0, "std": 0.0})
                           for fig, v in figures.items()}
     return {**scoring, "variants": variants}
@@ -48,3 +48,50 @@ def test_a_missing_scoring_is_one_clear_error(tmp_path, monkeypatch, capsys):
     assert table.main(["onehot"]) == 1
     err = capsys.readouterr().err
     assert err.startswith("error: eval256-onehot-expert.json") and err.count("\n") == 1
+
+
+def write_parts(tmp_path, ranges, names=None):
+    """The committed scalar scorings, split into parts of ``ranges`` under file names
+    ``names`` (default: the ranges' own)."""
+    for opponent in ("expert", "minimax"):
+        scoring = json.loads((HERE / f"eval256-scalar-{opponent}.json").read_text())
+        for i, (lo, hi) in enumerate(ranges):
+            first, last = names[i] if names else (lo, hi - 1)
+            path = tmp_path / f"eval256-scalar-seeds{first}-{last}-{opponent}.json"
+            path.write_text(json.dumps(split(scoring, lo, hi)))
+
+
+def test_parts_that_share_a_seed_are_one_clear_error(tmp_path, monkeypatch, capsys):
+    table = load_table()
+    monkeypatch.setattr(table, "HERE", tmp_path)
+    write_parts(tmp_path, ((0, 5), (4, 10)))
+    assert table.main(["scalar"]) == 1
+    err = capsys.readouterr().err
+    assert "the same seed twice" in err and err.count("\n") == 1
+
+
+def test_a_part_whose_name_misstates_its_seeds_is_one_clear_error(tmp_path, monkeypatch, capsys):
+    table = load_table()
+    monkeypatch.setattr(table, "HERE", tmp_path)
+    write_parts(tmp_path, ((0, 5), (5, 10)), names=((0, 4), (6, 10)))
+    assert table.main(["scalar"]) == 1
+    err = capsys.readouterr().err
+    assert "eval256-scalar-seeds6-10-expert.json holds seeds [5, 6, 7, 8, 9]" in err
+    assert err.count("\n") == 1
+
+
+def test_differences_from_muzero(capsys):
+    """Each variant minus MuZero, with a bootstrap interval that holds the difference."""
+    table = load_table()
+    assert table.main(["scalar", "--differences"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].startswith("| variant − muzero | muzero_reward (expert) |")
+    assert [line.split(" | ")[0] for line in lines[2:]] == [
+        "| m0off", "| m0gb", "| m0offv", "| m0all", "| decay"]
+    expert = json.loads((HERE / "eval256-scalar-expert.json").read_text())["variants"]
+    d = expert["m0off"]["muzero_reward"]["mean"] - expert["muzero"]["muzero_reward"]["mean"]
+    first = lines[2].split(" | ")[1]
+    assert first.startswith(f"{d:+.2f} [")
+    lo, hi = (float(x) for x in first[first.index("[") + 1:-1].split(", "))
+    assert lo <= d <= hi and lo < hi
+    assert table.difference([1.0, 1.0], [0.0, 0.0]) == (1.0, 1.0, 1.0)

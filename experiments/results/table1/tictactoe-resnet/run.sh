@@ -59,4 +59,5 @@ done
 python experiments/report.py "$here"/records/onehot-seeds* --out "$here/onehot"
 for cell in scalar onehot; do
   python "$here/table.py" $cell > "$here/$cell-table.md"  # the rows of docs/results.md
+  python "$here/table.py" $cell --differences > "$here/$cell-differences.md"  # against MuZero
 done
